@@ -394,10 +394,24 @@ def engine_for(scenario: Scenario, output_step: float = 60.0, factory=None):
     return _engine(scenario, output_step, factory).engine
 
 
+#: id(scenario) -> (scenario, digest) of the cases of the running :func:`evaluate` (filled
+#: and emptied by it, so a scenario changed in place between two budgets is never stale)
+_DIGESTS: dict = {}
+
+
+def _scenario_digest(scenario: Scenario) -> str:
+    """The digest of :func:`_scenario_key` (in a thread pool: computed once per budget, not
+    for each of its tasks)."""
+    hit = _DIGESTS.get(id(scenario))
+    if hit is not None and hit[0] is scenario:
+        return hit[1]
+    return _digest(_scenario_key(scenario))
+
+
 def _engine(scenario: Scenario, output_step: float, factory=None) -> _EngineSlot:
     """The engine of a scenario, built once per process (and per worker process)."""
     factory = factory or _default_factory()
-    key = (factory.__module__, factory.__qualname__, output_step, _digest(_scenario_key(scenario)))
+    key = (factory.__module__, factory.__qualname__, output_step, _scenario_digest(scenario))
     with _ENGINES_LOCK:
         slot = _ENGINES.get(key)
         if slot is None:
@@ -628,6 +642,8 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     ctx = runner if own else _nullctx(runner)
     global _CLIENT_PROCESS
     was, _CLIENT_PROCESS = _CLIENT_PROCESS, True
+    memo = {id(c.scenario): (c.scenario, _digest(_scenario_key(c.scenario))) for c in cases}
+    _DIGESTS.update(memo)
     try:
         with ctx, _blas_single_thread():
             for k, result in runner.run(_call, tasks):
@@ -645,6 +661,8 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
                         on_row(i, rows[i])
     finally:
         _CLIENT_PROCESS = was
+        for k in memo:
+            _DIGESTS.pop(k, None)
     return rows  # type: ignore[return-value]
 
 

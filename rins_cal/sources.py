@@ -32,6 +32,7 @@ tests; the scenario reader, ``ErrorTable``, the budget rows and the reports foll
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -111,11 +112,11 @@ class ErrorSource:
     process: Callable | None = None      # table -> tuple[Process, ...]
     extra_fields: tuple[str, ...] = field(default=())   # magnitude fields without a key
 
-    @property
+    @functools.cached_property       # a frozen declaration: computed once (each draw asks)
     def magnitude_keys(self) -> tuple[Key, ...]:
         return tuple(k for k in self.keys if k.check in ("sigma", "quantum"))
 
-    @property
+    @functools.cached_property
     def fields(self) -> tuple[str, ...]:
         """The ErrorTable magnitude fields (zeroed by ``only``, scaled by ``scaled``)."""
         return tuple(k.field for k in self.magnitude_keys) + self.extra_fields

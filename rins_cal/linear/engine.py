@@ -644,8 +644,22 @@ class LinearEngine:
             raise ValueError(f"runs must be >= 1, got {runs}")
         idx = np.arange(first_run, first_run + runs)
         self._check_reading(table.thermal_reading)
-        sens = self.sensitivity(table.thermal_tau)
         theta = np.array([to_vector(table.draw(seed, int(r), turn_on="mission")) for r in idx])   # (runs, 45)
+        # the noise and process paths first: they do not need the sensitivity (a thread-pool
+        # task that then waits for another's first sensitivity computation has done them)
+        chunks = [slice(c0, min(runs, c0 + _MC_CHUNK)) for c0 in range(0, runs, _MC_CHUNK)]  # bounded memory
+        noise = []
+        if table.gyro_arw > 0 or table.accel_vrw > 0:
+            for sel in chunks:
+                rngs = [run_rng(seed, int(r), NOISE_STREAM) for r in idx[sel]]
+                xn = self._noise_paths(table.gyro_arw, table.accel_vrw, rngs)
+                noise.append(np.moveaxis(self.model.north_east(xn, axis=2), 2, 1))     # (chunk, 2, m)
+        procs = table.processes()
+        paths = []
+        if procs:
+            pm = self.process_model(procs)
+            paths = [pm.paths([run_rng(seed, int(r), PROCESS_STREAM) for r in idx[sel]]) for sel in chunks]
+        sens = self.sensitivity(table.thermal_tau)
         # one matrix-vector product per run: bit-identical in any chunking (a matrix product
         # over the runs could change BLAS's summation order with their number)
         # over the parameters the table can make non-zero (fixed by the table, not the chunk)
@@ -653,22 +667,12 @@ class LinearEngine:
         h2 = np.ascontiguousarray(sens.H.reshape(-1, N_PARAMS)[:, support])
         det = np.stack([(h2 @ th[support]).reshape(-1, 2).T for th in theta])
         ms = np.einsum("rp,pq,rq->r", theta, sens.M, theta)
-        if table.gyro_arw > 0 or table.accel_vrw > 0:
-            for c0 in range(0, runs, _MC_CHUNK):           # bounded memory for the noise paths
-                sel = slice(c0, min(runs, c0 + _MC_CHUNK))
-                rngs = [run_rng(seed, int(r), NOISE_STREAM) for r in idx[sel]]
-                xn = self._noise_paths(table.gyro_arw, table.accel_vrw, rngs)
-                nn = np.moveaxis(self.model.north_east(xn, axis=2), 2, 1)        # (chunk, 2, m)
-                ms[sel] += self._trap_extra(det[sel], nn)
-                det[sel] += nn
-        procs = table.processes()
-        if procs:
-            pm = self.process_model(procs)
-            for c0 in range(0, runs, _MC_CHUNK):
-                sel = slice(c0, min(runs, c0 + _MC_CHUNK))
-                pn = pm.paths([run_rng(seed, int(r), PROCESS_STREAM) for r in idx[sel]])
-                ms[sel] += self._trap_extra(det[sel], pn)
-                det[sel] += pn
+        for sel, nn in zip(chunks, noise):
+            ms[sel] += self._trap_extra(det[sel], nn)
+            det[sel] += nn
+        for sel, pn in zip(chunks, paths):
+            ms[sel] += self._trap_extra(det[sel], pn)
+            det[sel] += pn
         return MonteCarloResult(self.t, det[:, 0], det[:, 1], ms, idx, int(seed))
 
     def covariance(self, table: ErrorTable | None = None, *, param_cov=None, gyro_arw=None,
@@ -690,19 +694,24 @@ class LinearEngine:
         tau = table.thermal_tau if table is not None else self.scenario.errors.thermal_tau
         if table is not None:
             self._check_reading(table.thermal_reading)
+        # the noise and process parts first: they do not need the sensitivity, so a task
+        # that waits for another thread's first sensitivity computation has done them
+        procs = (table.processes() if table is not None else ()) if procs is None else tuple(procs)
+        nz = self.noise(arw, vrw) if arw > 0 or vrw > 0 else None
+        pc = self.process_covariance(procs) if procs else None
         sens = self.sensitivity(tau)
-        var_n = _quad_diag(sens.H[:, 0], p)
-        var_e = _quad_diag(sens.H[:, 1], p)
-        ms_p = float(np.sum(sens.M * p))
+        # only the parameters with a non-zero second moment contribute (a single source: a few)
+        sup = np.flatnonzero(np.any(p != 0, axis=0) | np.any(p != 0, axis=1))
+        ps = p[np.ix_(sup, sup)]
+        var_n = _quad_diag(sens.H[:, 0, sup], ps)
+        var_e = _quad_diag(sens.H[:, 1, sup], ps)
+        ms_p = float(np.sum(sens.M[np.ix_(sup, sup)] * ps))
         ms_n = 0.0
-        if arw > 0 or vrw > 0:
-            nz = self.noise(arw, vrw)
+        if nz is not None:
             var_n = var_n + nz.var_north
             var_e = var_e + nz.var_east
             ms_n = nz.mean_square
-        procs = (table.processes() if table is not None else ()) if procs is None else tuple(procs)
-        if procs:
-            pc = self.process_covariance(procs)
+        if pc is not None:
             var_n = var_n + pc.var_north
             var_e = var_e + pc.var_east
             ms_n += pc.mean_square
