@@ -646,6 +646,8 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     _DIGESTS.update(memo)
     try:
         with ctx, _blas_single_thread():
+            if getattr(runner, "forks", False) and tasks:
+                _warm([cases[i] for i in todo], output_step, factory)
             for k, result in runner.run(_call, tasks):
                 i = owner[k]
                 got[i].append(result)
@@ -664,6 +666,27 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
         for k in memo:
             _DIGESTS.pop(k, None)
     return rows  # type: ignore[return-value]
+
+
+def _warm(cases: Sequence[Case], output_step: float, factory) -> None:
+    """Before workers are forked (:attr:`rins_cal.parallel.TaskRunner.forks`): build every
+    engine and sensitivity the cases need, the noise and process models, and load their
+    compiled kernels, so each worker inherits them instead of repeating the work. Nothing
+    here changes a number (the one noise path drawn is thrown away)."""
+    noise, procs = set(), set()
+    for c in cases:
+        slot = _engine(c.scenario, output_step, factory)
+        slot.sensitivity(c.table.thermal_tau)
+        eng, tab = slot.engine, c.table
+        if not hasattr(eng, "_noise_paths"):          # another engine factory (tests): nothing more to warm
+            continue
+        if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and (id(eng), tab.gyro_arw, tab.accel_vrw) not in noise:
+            noise.add((id(eng), tab.gyro_arw, tab.accel_vrw))
+            eng._noise_paths(tab.gyro_arw, tab.accel_vrw, [np.random.default_rng(0)])
+        p = tab.processes()
+        if p and (id(eng), p) not in procs:
+            procs.add((id(eng), p))
+            eng.process_model(p).paths([np.random.default_rng(0)])
 
 
 class _nullctx:

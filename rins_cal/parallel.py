@@ -1,4 +1,4 @@
-"""Independent tasks: a thread pool by default, Dask for worker processes and clusters.
+"""Independent tasks: worker processes forked from this one by default, Dask for clusters.
 
 :class:`TaskRunner` runs a list of independent, pure tasks, yielding each result as it
 finishes (so a caller can show progress and save finished work). Scheduling never changes
@@ -8,12 +8,16 @@ task order, not in order of completion.
 
 Schedulers (``scheduler=``):
 
-* ``"local"`` (default): a :class:`concurrent.futures.ThreadPoolExecutor` of ``workers``
-  threads in this process, no Dask. The work of a budget task is numpy (which releases the
-  GIL in its loops) and numba kernels compiled with ``nogil=True``, so threads run in
-  parallel; nothing is pickled, the engine is built once and shared, and the fixed cost
-  is that of starting a thread (``distributed`` is not even imported: it costs about
-  0.5-1 s to import and about 5 ms a task).
+* ``"local"`` (default): ``workers`` processes forked from this one when the tasks start
+  (Linux; elsewhere, the thread pool below). A budget builds its engines and their
+  sensitivities first (:attr:`TaskRunner.forks`), so every worker inherits them (built
+  once in all, not once per worker) together with the imported modules and the loaded
+  compiled kernels; nothing is imported again and no GIL is shared, so two workers are
+  faster than one on 2 cores (a thread pool was not: the tasks' many small numpy calls hold
+  the GIL). Tasks and results are pickled (a few hundred kB a task). No Dask.
+  ``workers = 1`` runs the tasks in this process.
+* ``"threads"``: a :class:`concurrent.futures.ThreadPoolExecutor` of ``workers`` threads
+  in this process (no pickling; the numba kernels run with ``nogil=True``).
 * ``"dask"``: a ``distributed.LocalCluster`` of ``workers`` single-threaded workers in this
   process (threads; the Dask machinery without the network, for comparison and debugging
   of Dask itself).
@@ -32,6 +36,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import threading
 from typing import Any, Callable, Iterator, Sequence
 
@@ -47,7 +52,22 @@ def default_workers() -> int:
 
 
 #: scheduler names that are not addresses
-LOCAL_SCHEDULERS = ("local", "dask", "processes", "sync")
+LOCAL_SCHEDULERS = ("local", "threads", "dask", "processes", "sync")
+
+
+def _can_fork() -> bool:
+    """Forked workers on Linux only (macOS's system libraries are not fork-safe)."""
+    import multiprocessing
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+
+
+def _run_batch(fn: Callable, args_list: list) -> list:
+    return [fn(*args) for args in args_list]
+
+
+def _worker_init() -> None:
+    """A forked worker leaves Ctrl-C to its parent, which cancels the tasks."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class TaskRunner:
@@ -66,17 +86,26 @@ class TaskRunner:
         self.client = None
         self._cluster = None
         self._pool = None
+        self._fork = False
 
     @property
     def is_remote(self) -> bool:
         return self.scheduler not in LOCAL_SCHEDULERS
 
     @property
+    def forks(self) -> bool:
+        """Tasks run in processes forked when :meth:`run` starts: what the caller has built
+        by then (engines, sensitivities) the workers inherit."""
+        return self._fork
+
+    @property
     def description(self) -> str:
         s = "s" if self.workers > 1 else ""
-        if self.scheduler == "sync":
+        if self.scheduler == "sync" or (self.scheduler == "local" and self.workers == 1):
             return "in-process, sequential"
-        if self.scheduler == "local":
+        if self.scheduler == "local" and self._fork:
+            return f"{self.workers} forked worker processes"
+        if self.scheduler in ("local", "threads"):
             return f"thread pool, {self.workers} thread{s}"
         if self.scheduler == "dask":
             return f"Dask local cluster, {self.workers} thread worker{s}"
@@ -94,9 +123,12 @@ class TaskRunner:
             return 0
 
     def __enter__(self) -> "TaskRunner":
-        if self.scheduler == "sync":
+        if self.scheduler == "sync" or (self.scheduler == "local" and self.workers == 1):
             return self
-        if self.scheduler == "local":
+        if self.scheduler == "local" and _can_fork():
+            self._fork = True             # the pool is forked in run(), after the caller's set-up
+            return self
+        if self.scheduler in ("local", "threads"):
             from concurrent.futures import ThreadPoolExecutor
             self._pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="rins-cal")
             return self
@@ -130,9 +162,12 @@ class TaskRunner:
     def run(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         """Yield ``(index, fn(*args_list[index]))`` as tasks finish. On an exception (or
         Ctrl-C in the caller) the remaining tasks are cancelled."""
-        if self.scheduler == "sync":
+        if self.scheduler == "sync" or (self.scheduler == "local" and self.workers == 1):
             for i, args in enumerate(args_list):
                 yield i, fn(*args)
+            return
+        if self._fork:
+            yield from self._run_forked(fn, args_list)
             return
         if self._pool is not None:
             yield from self._run_pool(fn, args_list)
@@ -154,14 +189,33 @@ class TaskRunner:
         # pure=False: every task gets its own key (no hashing of the arguments, no merging)
         yield from _as_done([self.client.submit(fn, *args, pure=False) for args in args_list], first, cancel)
 
-    def _run_pool(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def _run_forked(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # tasks go in contiguous batches of about a tenth of a worker's share: fewer round trips
+        # between processes (each costs a wake-up of both), still a fine progress display
+        size = max(1, len(args_list) // (10 * self.workers))
+        batches = [list(range(a, min(len(args_list), a + size))) for a in range(0, len(args_list), size)]
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(batches))),
+                                   mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+        try:
+            for b, results in self._run_pool(_run_batch, [(fn, [args_list[i] for i in idx]) for idx in batches],
+                                             pool):
+                for i, r in zip(batches[b], results):
+                    yield i, r
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def _run_pool(self, fn: Callable, args_list: Sequence[tuple], pool=None) -> Iterator[tuple[int, Any]]:
         from concurrent.futures import FIRST_COMPLETED, wait
 
         def cancel(left):
             for f in left:       # a running task finishes (a thread cannot be stopped), queued ones never start
                 f.cancel()
 
-        yield from _as_done([self._pool.submit(fn, *args) for args in args_list],
+        pool = pool or self._pool
+        yield from _as_done([pool.submit(fn, *args) for args in args_list],
                             lambda pending: wait(pending, timeout=0.2, return_when=FIRST_COMPLETED), cancel)
 
 
