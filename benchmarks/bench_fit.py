@@ -5,7 +5,8 @@
 Simulates the dataset (not timed), then times, in one run on this machine:
 
 * ``rins-cal fit DATASET -o FILE`` as a fresh process (start-up, imports, reading with CRC
-  checks, block reduction, GTSAM fit, writing): the figure the issue asks for (< 15 s);
+  checks, block reduction, GTSAM fit, writing): the figure the issues ask for (< 3 s,
+  issue 13; < 15 s with the time-varying bias states, issue 9);
 * the same command in-process, split into reading and the rest;
 * references measured the same way: reading the file alone (``numpy.load`` of the members,
   the I/O floor), and the naive graph — one GTSAM ``CustomFactor`` per IMU sample — timed
@@ -128,8 +129,9 @@ def main(argv=None) -> int:
         t_naive = t_small * data.n / n_small
         print(f"\nrins-cal fit on {data.n} samples ({data.n / data.rate_hz / 3600:.2f} h at {data.rate_hz:g} Hz), "
               f"procedure {proc.name}")
-        print(f"  as a command (fresh process, everything):   {t_proc:7.2f} s   (target < 15 s)")
-        print(f"  with Gauss-Markov bias states (--bias-model gm): {t_proc_gm:7.2f} s   (target < 15 s)")
+        print(f"  as a command (fresh process, everything):   {t_proc:7.2f} s   (targets: < 3 s, issue 13; "
+              f"< 15 s, issue 9)")
+        print(f"  with Gauss-Markov bias states (--bias-model gm): {t_proc_gm:7.2f} s   (target < 15 s, issue 9)")
         print(f"  in-process command:                         {t_cli:7.2f} s")
         print(f"    of which reading + checks (read_dataset): {t_read:7.2f} s")
         print(f"  reference: numpy.load of the members:       {t_read_floor:7.2f} s   "
@@ -139,7 +141,7 @@ def main(argv=None) -> int:
         last = [ln for ln in r.stdout.splitlines() if ln.startswith("wrote")]
         if last:
             print("  " + last[-1])
-        return 0 if max(t_proc, t_proc_gm) < 15.0 else 1
+        return 0 if t_proc < 3.0 and t_proc_gm < 15.0 else 1
 
     finally:
         if not args.keep:            # the dataset is hundreds of MB: never left behind

@@ -73,12 +73,16 @@ def main(argv=None) -> int:
         full = read_dataset(p)
         t_full = time.perf_counter() - t
         del full
-        t = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "rins_cal.cli", "navigate", str(p)], capture_output=True, text=True)
-        t_fresh = time.perf_counter() - t
-        t = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import rins_cal.cli.navigate, rins_cal.navigate"], check=True)
-        t_start = time.perf_counter() - t
+        fresh, start = [], []
+        for _ in range(2):                 # best of 2, alternating
+            t = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "rins_cal.cli", "navigate", str(p)], capture_output=True,
+                               text=True)
+            fresh.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "import rins_cal.cli.navigate, rins_cal.navigate"], check=True)
+            start.append(time.perf_counter() - t)
+        t_fresh, t_start = min(fresh), min(start)
         size = p.stat().st_size
     floor = t_kernel + t_floor
     print(f"dataset: {a.hours:g} h at 100 Hz, {n} samples, {size / 1e6:.0f} MB ({size / n:.0f} bytes a sample); "
@@ -88,10 +92,11 @@ def main(argv=None) -> int:
     print(f"  read_dataset(mmap) + navigate, in-process        : {t_cmd:6.2f} s  = {t_cmd / floor:.2f}x "
           f"(kernel + floor), target <= 1.5x; result identical: {same}")
     print(f"  former reading, every member in full             : {t_full:6.2f} s (read alone)")
-    print(f"  fresh 'rins-cal navigate' command                : {t_fresh:6.2f} s (exit {r.returncode}); "
+    ratio = t_fresh / (floor + t_start)
+    print(f"  fresh 'rins-cal navigate' command (best of 2)    : {t_fresh:6.2f} s (exit {r.returncode}); "
           f"Python start-up + imports {t_start:.2f} s; "
-          f"{t_fresh / (floor + t_start):.2f}x (kernel + floor + start-up)")
-    return 0 if same and r.returncode == 0 else 1
+          f"{ratio:.2f}x (kernel + floor + start-up), target <= 1.5x")
+    return 0 if same and r.returncode == 0 and ratio <= 1.5 and t_cmd / floor <= 1.5 else 1
 
 
 if __name__ == "__main__":
