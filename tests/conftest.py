@@ -14,3 +14,17 @@ def scenario():
 def field(scenario):
     """The IGRF field at the site and date, ENU, tesla."""
     return scenario.field_n()
+
+
+@pytest.fixture(scope="session")
+def shipped_calibration(tmp_path_factory):
+    """``rins-cal fit`` of the shipped calibration dataset with ``--prior jo2023`` (the
+    calibration file the project writes), made once per session for the tests that read one."""
+    from pathlib import Path
+
+    from rins_cal.cli import main
+
+    ds = Path(__file__).resolve().parents[1] / "datasets" / "cal-dwell-zyy-coil-1hz.npz"
+    out = tmp_path_factory.mktemp("shipped-calibration") / "calibration.json"
+    assert main(["fit", str(ds), "-o", str(out), "--prior", "jo2023"]) == 0
+    return out

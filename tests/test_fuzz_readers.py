@@ -243,12 +243,19 @@ def _read_dataset(path):
     return read_dataset(path)
 
 
+#: the session's calibration file (the ``shipped_calibration`` fixture), set by the test
+_SHIPPED_CALIBRATION: list[Path] = []
+
+
 def _calibration_seed() -> list[Path]:
     p = _SEEDS / "calibration.json"
     if not p.exists():
-        from rins_cal.cli import main
-        ds = Path(__file__).resolve().parents[1] / "datasets" / "cal-dwell-zyy-coil-1hz.npz"
-        assert main(["fit", str(ds), "-o", str(p)]) == 0
+        if _SHIPPED_CALIBRATION:        # the fit of the shipped dataset the session made once
+            p.write_bytes(_SHIPPED_CALIBRATION[0].read_bytes())
+        else:
+            from rins_cal.cli import main
+            ds = Path(__file__).resolve().parents[1] / "datasets" / "cal-dwell-zyy-coil-1hz.npz"
+            assert main(["fit", str(ds), "-o", str(p)]) == 0
     return [p]
 
 
@@ -357,13 +364,17 @@ def _fuzz(name: str, examples: int) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(READERS))
-def test_reader_fuzz(name):
+def test_reader_fuzz(name, request):
+    if name == "calibration" and not _SHIPPED_CALIBRATION:
+        _SHIPPED_CALIBRATION.append(request.getfixturevalue("shipped_calibration"))
     _fuzz(name, FAST_EXAMPLES)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(READERS))
-def test_reader_fuzz_long(name):
+def test_reader_fuzz_long(name, request):
+    if name == "calibration" and not _SHIPPED_CALIBRATION:
+        _SHIPPED_CALIBRATION.append(request.getfixturevalue("shipped_calibration"))
     _fuzz(name, SLOW_EXAMPLES)
 
 

@@ -68,17 +68,15 @@ def test_export_import_round_trip_bit_identical(example, tmp_path, layout, capsy
     capsys.readouterr()
 
 
-def test_export_import_fit_gives_the_same_calibration(tmp_path, capsys):
+def test_export_import_fit_gives_the_same_calibration(tmp_path, capsys, shipped_calibration):
     log = tmp_path / "cal.csv"
     assert main(["export", str(SHIPPED), "-o", str(log)]) == 0
     back = tmp_path / "back.npz"
     assert main(["import", str(log), "--mapping", str(log.with_suffix(".toml")), "-o", str(back)]) == 0
-    docs = []
-    for ds in (SHIPPED, back):
-        out = tmp_path / f"{ds.stem}.json"
-        assert main(["fit", str(ds), "-o", str(out), "--prior", "jo2023"]) == 0
-        docs.append(json.loads(out.read_text()))
-    a, b = docs
+    out = tmp_path / "back.json"
+    assert main(["fit", str(back), "-o", str(out), "--prior", "jo2023"]) == 0
+    # the shipped dataset's own fit (same command, made once per session)
+    a, b = json.loads(shipped_calibration.read_text()), json.loads(out.read_text())
     assert [e["value"] for e in a["estimates"]] == [e["value"] for e in b["estimates"]]
     assert a["covariance"] == b["covariance"]
     capsys.readouterr()
