@@ -315,11 +315,20 @@ def _octave_correlation(alpha: np.ndarray) -> np.ndarray:
     return np.exp(-np.abs(logc[:, None] - logc[None, :]))
 
 
-def _whiten(A, y, sd, alpha):
-    from scipy.linalg import solve_triangular
+@functools.lru_cache(maxsize=256)
+def _correlation_factor(alpha: tuple) -> np.ndarray:
+    """Cholesky factor of :func:`_octave_correlation` (the fits ask for the same noise
+    types hundreds of times)."""
+    return np.linalg.cholesky(_octave_correlation(np.asarray(alpha)))
 
-    L = np.linalg.cholesky(_octave_correlation(alpha))
-    return solve_triangular(L, A / sd[:, None], lower=True), solve_triangular(L, y / sd, lower=True)
+
+def _whiten(A, y, sd, alpha):
+    # numpy's solve on the small factor: scipy's solve_triangular costs about 2.5 ms a call
+    # here (its array-API wrapper), 1300 calls a six-axis analysis
+    L = _correlation_factor(tuple(int(a) for a in alpha))
+    rhs = np.column_stack([A / sd[:, None], y / sd])
+    out = np.linalg.solve(L, rhs)
+    return out[:, :-1], out[:, -1]
 
 
 def _lsq(A, y, sd, alpha):
