@@ -7,12 +7,11 @@ Measures, in one run:
 1. ``rins-cal budget --json F --csv F`` as a fresh process: the full default budget of the
    paper (10 sources and all together, 50 Monte Carlo runs, 100 h, Monte Carlo plus exact
    covariance), including Python start-up, imports, reading the scenario, the default
-   default scheduler (worker processes forked once the engine is built), and writing JSON
-   and CSV. Target (issue 13): under 2.5 s on the project's 2-core machine, and faster
-   than ``--scheduler sync``.
-2. The same with ``--scheduler sync`` (one task after another), ``--scheduler threads`` (a
-   thread pool: the tasks' small numpy calls hold the GIL) and ``--scheduler dask`` (a Dask
-   local cluster of 2 threads), in the same run, alternating.
+   default thread pool, and writing JSON and CSV. Target (issue 13): under 2.5 s on the
+   project's 2-core machine, and faster than ``--scheduler sync``.
+2. The same with ``--scheduler sync`` (one task after another), ``--scheduler fork`` (worker
+   processes forked once the engine is built: no shared GIL) and ``--scheduler dask`` (a
+   Dask local cluster of 2 threads), in the same run, alternating.
 3. Reference, in this process on a warm engine: the budget's Monte Carlo and covariance
    (``run_budget``, no Dask) against the same 550 Monte Carlo runs one at a time through
    ``LinearEngine.run`` (draw, propagate, TRMS per run, no covariance); and a fixed numpy
@@ -123,11 +122,11 @@ def main() -> int:
         tmp = Path(d)
         cli_budget([], tmp)  # warm the file system cache and numba's on-disk cache
         pr0 = probe()
-        local, sync, threads, dask = [], [], [], []
+        local, sync, fork, dask = [], [], [], []
         for _ in range(args.repeat):      # alternating, so a change in the machine's load hits all four
             local.append(cli_budget([], tmp))
             sync.append(cli_budget(["--scheduler", "sync"], tmp))
-            threads.append(cli_budget(["--scheduler", "threads"], tmp))
+            fork.append(cli_budget(["--scheduler", "fork"], tmp))
             dask.append(cli_budget(["--scheduler", "dask"], tmp))
         pr1 = probe()
         dk = dask_costs(tmp)
@@ -135,10 +134,11 @@ def main() -> int:
     pr = 0.5 * (pr0 + pr1)
     med = statistics.median(local)
     print("full default budget (10 sources + all, 50 runs, 100 h, MC + covariance, JSON + CSV written)")
-    print(f"  rins-cal budget (forked workers)    : min {min(local):6.2f} s  median {med:6.2f} s   (target < 2.5 s)")
+    print(f"  rins-cal budget (thread pool)       : min {min(local):6.2f} s  median {med:6.2f} s   (target < 2.5 s)")
     print(f"  rins-cal budget --scheduler sync    : min {min(sync):6.2f} s  median {statistics.median(sync):6.2f} s"
           f"   (default / sync = {med / statistics.median(sync):.2f}, target < 1)")
-    print(f"  rins-cal budget --scheduler threads : min {min(threads):6.2f} s  median {statistics.median(threads):6.2f} s")
+    print(f"  rins-cal budget --scheduler fork    : min {min(fork):6.2f} s  median {statistics.median(fork):6.2f} s"
+          f"   (fork / sync = {statistics.median(fork) / statistics.median(sync):.2f})")
     print(f"  rins-cal budget --scheduler dask    : min {min(dask):6.2f} s  median {statistics.median(dask):6.2f} s")
     print(f"  on a warm engine (built in {warm:.2f} s): budget MC + covariance {batched:.2f} s; reference, the "
           f"550 runs one at a time (MC only) {ref:.2f} s; ratio {ref / batched:.2f}")

@@ -7,13 +7,13 @@
 The default budget's eleven rows with ``--runs`` Monte Carlo runs each, in this process on
 a warm engine (the engine is built once before the clock starts), on:
 
-* the default forked worker processes (``--scheduler local``) with 1 and 2 workers;
-* the thread pool (``--scheduler threads``) with 1 and 2 threads;
+* the default thread pool (``--scheduler local``) with 1 and 2 threads;
+* worker processes forked after the engine is built (``--scheduler fork``), 1 and 2;
 * a Dask cluster of worker processes (``distributed.LocalCluster(processes=True)``) with 1
   and 2 workers, reached by its ``tcp://`` address exactly as a multi-node cluster is
   (``--scheduler tcp://...``); each worker builds its engine once, in its first task.
 
-Model (Amdahl): T(N) = T_serial + T_parallel / N, from the two forked-worker points; on a
+Model (Amdahl): T(N) = T_serial + T_parallel / N, from the two thread-pool points; on a
 cluster of N worker processes add the per-worker engine build (once per worker, in
 parallel: a constant) and Dask's per-task cost c_task * tasks / N, with c_task of a few ms
 (measured as the difference between the Dask process cluster and the thread pool when the
@@ -67,7 +67,7 @@ def main() -> int:
         return per_row(sc, args.per_row, rpt)
     if args.only_default:
         t, b = timed(sc, "local", 2, args.runs, rpt, sources=args.source)
-        print(f"budget, {rows} rows x {args.runs} runs (100 h), 2 forked workers, warm engine: {t:.1f} s "
+        print(f"budget, {rows} rows x {args.runs} runs (100 h), thread pool of 2, warm engine: {t:.1f} s "
               f"({rows * args.runs / t:.0f} row-runs/s)")
         for r in b.rows:
             print(f"  {r.name:20s} MC {r.trms_mc / 1852:.4f} +- {r.trms_mc_stderr / 1852:.4f} NM, "
@@ -77,22 +77,22 @@ def main() -> int:
 
     res = {}
     for w in (1, 2):
-        res[("forked", w)] = timed(sc, "local", w, args.runs, rpt)[0]
+        res[("threads", w)] = timed(sc, "local", w, args.runs, rpt)[0]
     for w in (1, 2):
-        res[("threads", w)] = timed(sc, "threads", w, args.runs, rpt)[0]
+        res[("forked", w)] = timed(sc, "fork", w, args.runs, rpt)[0]
     for w in (1, 2):
         with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
             res[("dask-processes", w)] = timed(sc, None, w, args.runs, rpt, cluster=cl)[0]
-    t1, t2 = res[("forked", 1)], res[("forked", 2)]
+    t1, t2 = res[("threads", 1)], res[("threads", 2)]
     t_par = 2.0 * (t1 - t2)
     t_ser = t1 - t_par
     c_task = (res[("dask-processes", 2)] - t2) * 2.0 / n_tasks
     print(f"budget, 11 rows x {args.runs} runs, {n_tasks} tasks, warm engine in this process")
     for (kind, w), t in res.items():
         print(f"  {kind:15s} {w} worker{'s' if w > 1 else ' '}: {t:6.2f} s")
-    print(f"  model (forked-worker points) T(N) = {t_ser:.2f} s + {t_par:.2f} s / N; parallel fraction "
+    print(f"  model (thread points) T(N) = {t_ser:.2f} s + {t_par:.2f} s / N; parallel fraction "
           f"{t_par / (t_ser + t_par):.3f}")
-    print(f"  Dask process cluster minus forked workers, per task at 2 workers: {c_task * 1e3:.1f} ms")
+    print(f"  Dask process cluster minus thread pool, per task at 2 workers: {c_task * 1e3:.1f} ms")
     model = lambda n: t_ser + t_par / n  # noqa: E731
     for n in (4, 8, 16, 64):
         print(f"  predicted on {n:2d} workers: {model(n):6.2f} s, speed-up {model(1) / model(n):4.1f}")
@@ -110,9 +110,9 @@ def main() -> int:
         ax.plot(n, n, ":", color="0.5", label="ideal")
         ax.plot(n, [model(1) / model(k) for k in n], "-", color="tab:blue",
                 label=f"Amdahl model: {t_ser:.2f} s + {t_par:.2f} s / N")
-        ax.plot([1, 2], [t1 / t1, t1 / t2], "o", color="tab:orange", label="forked workers (default), measured")
-        th1 = res[("threads", 1)]
-        ax.plot([1, 2], [th1 / th1, th1 / res[("threads", 2)]], "^", color="tab:red", label="thread pool, measured")
+        ax.plot([1, 2], [t1 / t1, t1 / t2], "o", color="tab:orange", label="thread pool (default), measured")
+        f1 = res[("forked", 1)]
+        ax.plot([1, 2], [f1 / f1, f1 / res[("forked", 2)]], "^", color="tab:red", label="forked workers, measured")
         d1 = res[("dask-processes", 1)]
         ax.plot([1, 2], [d1 / d1, d1 / res[("dask-processes", 2)]], "s", color="tab:green",
                 label="Dask process cluster (tcp), measured")

@@ -1,4 +1,4 @@
-"""Independent tasks: worker processes forked from this one by default, Dask for clusters.
+"""Independent tasks: a thread pool by default, forked processes, Dask for clusters.
 
 :class:`TaskRunner` runs a list of independent, pure tasks, yielding each result as it
 finishes (so a caller can show progress and save finished work). Scheduling never changes
@@ -8,16 +8,16 @@ task order, not in order of completion.
 
 Schedulers (``scheduler=``):
 
-* ``"local"`` (default): ``workers`` processes forked from this one when the tasks start
-  (Linux; elsewhere, the thread pool below). A budget builds its engines and their
-  sensitivities first (:attr:`TaskRunner.forks`), so every worker inherits them (built
-  once in all, not once per worker) together with the imported modules and the loaded
-  compiled kernels; nothing is imported again and no GIL is shared, so two workers are
-  faster than one on 2 cores (a thread pool was not: the tasks' many small numpy calls hold
-  the GIL). Tasks and results are pickled (a few hundred kB a task). No Dask.
-  ``workers = 1`` runs the tasks in this process.
-* ``"threads"``: a :class:`concurrent.futures.ThreadPoolExecutor` of ``workers`` threads
-  in this process (no pickling; the numba kernels run with ``nogil=True``).
+* ``"local"`` (default): a :class:`concurrent.futures.ThreadPoolExecutor` of ``workers``
+  threads in this process, no Dask (the numba kernels run with ``nogil=True``; nothing is
+  pickled, the engine is built once and shared; ``distributed`` is not even imported).
+* ``"fork"``: ``workers`` processes forked from this one when the tasks start (Linux;
+  elsewhere the thread pool). A budget builds its engines and their sensitivities first
+  (:attr:`TaskRunner.forks`), so every worker inherits them (built once in all) together
+  with the imported modules and the loaded compiled kernels; no GIL is shared (the tasks'
+  many small numpy calls and error draws hold it, so threads overlap little). Tasks and
+  results are pickled (a few hundred kB a task), in batches. ``workers = 1`` runs the
+  tasks in this process.
 * ``"dask"``: a ``distributed.LocalCluster`` of ``workers`` single-threaded workers in this
   process (threads; the Dask machinery without the network, for comparison and debugging
   of Dask itself).
@@ -52,7 +52,7 @@ def default_workers() -> int:
 
 
 #: scheduler names that are not addresses
-LOCAL_SCHEDULERS = ("local", "threads", "dask", "processes", "sync")
+LOCAL_SCHEDULERS = ("local", "fork", "dask", "processes", "sync")
 
 
 def _can_fork() -> bool:
@@ -101,11 +101,11 @@ class TaskRunner:
     @property
     def description(self) -> str:
         s = "s" if self.workers > 1 else ""
-        if self.scheduler == "sync" or (self.scheduler == "local" and self.workers == 1):
+        if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             return "in-process, sequential"
-        if self.scheduler == "local" and self._fork:
+        if self.scheduler == "fork" and self._fork:
             return f"{self.workers} forked worker processes"
-        if self.scheduler in ("local", "threads"):
+        if self.scheduler in ("local", "fork"):
             return f"thread pool, {self.workers} thread{s}"
         if self.scheduler == "dask":
             return f"Dask local cluster, {self.workers} thread worker{s}"
@@ -123,12 +123,12 @@ class TaskRunner:
             return 0
 
     def __enter__(self) -> "TaskRunner":
-        if self.scheduler == "sync" or (self.scheduler == "local" and self.workers == 1):
+        if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             return self
-        if self.scheduler == "local" and _can_fork():
+        if self.scheduler == "fork" and _can_fork():
             self._fork = True             # the pool is forked in run(), after the caller's set-up
             return self
-        if self.scheduler in ("local", "threads"):
+        if self.scheduler in ("local", "fork"):
             from concurrent.futures import ThreadPoolExecutor
             self._pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="rins-cal")
             return self
@@ -162,7 +162,7 @@ class TaskRunner:
     def run(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         """Yield ``(index, fn(*args_list[index]))`` as tasks finish. On an exception (or
         Ctrl-C in the caller) the remaining tasks are cancelled."""
-        if self.scheduler == "sync" or (self.scheduler == "local" and self.workers == 1):
+        if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             for i, args in enumerate(args_list):
                 yield i, fn(*args)
             return

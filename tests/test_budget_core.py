@@ -49,7 +49,7 @@ def test_weights_sum_to_100_and_mean_squares_add(sc):
 
 def test_same_numbers_whatever_the_scheduler_and_workers(sc):
     ref = _budget(sc)
-    for sched, workers in (("local", 1), ("local", 2)):
+    for sched, workers in (("local", 1), ("local", 2), ("fork", 2)):
         with TaskRunner(sched, workers) as tr:
             b = _budget(sc, runner=tr)
         for a, c in zip(ref.rows, b.rows):

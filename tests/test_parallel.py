@@ -32,7 +32,7 @@ def _same(ref, b, label):
         assert np.array_equal(r0.curves.std_n, r1.curves.std_n), (label, r0.name)
 
 
-@pytest.mark.parametrize("sched,workers", [("sync", 1), ("local", 2), ("threads", 2), ("dask", 2)])
+@pytest.mark.parametrize("sched,workers", [("sync", 1), ("local", 2), ("fork", 2), ("dask", 2)])
 def test_bit_identical_across_schedulers(short, ref, sched, workers):
     with TaskRunner(sched, workers) as tr:
         _same(ref, run_budget(short, runner=tr, **KW), sched)
@@ -56,7 +56,7 @@ def _sleepy(i):
 
 
 def test_thread_pool_runs_tasks_at_the_same_time():
-    with TaskRunner("threads", 2) as tr:
+    with TaskRunner("local", 2) as tr:
         t0 = time.perf_counter()
         out = dict(tr.run(_sleepy, [(i,) for i in range(4)]))
         wall = time.perf_counter() - t0

@@ -36,13 +36,12 @@ def add_common_run_options(p) -> None:
     p.add_argument("--force", action="store_true", help="replace existing output files")
     g = p.add_argument_group("execution")
     g.add_argument("--scheduler", default="local",
-                   help="'local' (default: worker processes forked from this one once the engine is built, no "
-                        "Dask; threads where fork is unavailable), 'threads' (a pool of threads in this process), "
-                        "'dask' (a Dask local cluster of threads), 'processes' (a Dask local cluster of worker "
-                        "processes), 'sync' "
+                   help="'local' (default: a pool of threads in this process, no Dask), 'fork' (worker "
+                        "processes forked from this one once the engine is built), 'dask' (a Dask local cluster "
+                        "of threads), 'processes' (a Dask local cluster of worker processes), 'sync' "
                         "(one task after another), or the address of a running Dask scheduler like "
                         "tcp://host:8786 (see docs/budget.md, 'Beyond one machine')")
-    g.add_argument("--workers", type=int, help="local worker processes or threads (default: the number of cores; "
+    g.add_argument("--workers", type=int, help="local threads or worker processes (default: the number of cores; "
                                                "ignored with a scheduler address)")
     g.add_argument("--runs-per-task", type=int, default=10,
                    help="Monte Carlo runs per task (default 10; does not change the numbers)")
