@@ -3,8 +3,9 @@ the read floors measured in the same run.
 
     PYTHONPATH=. python benchmarks/bench_import.py [--hours 12] [--rate 100]
 
-Makes a static-IMU log (Earth rate + gravity + white noise, not timed) with
-``rins-cal export`` (timed, for information), then times
+Makes a static-IMU log (Earth rate + gravity + white noise) with ``rins-cal export``
+(timed, beside ``DataFrame.to_csv`` and ``np.savetxt`` of the same columns, timed on a tenth
+of the rows and scaled), then times
 
 * ``rins-cal import LOG --mapping MAP -o DATASET`` as a fresh process (start-up, parse,
   checks, writing the dataset): the figure of issue 9 (target < 30 s);
@@ -68,8 +69,23 @@ def main(argv=None) -> int:
         t_export = time.perf_counter() - t
         size = log.stat().st_size
         print(f"log: {a.hours:g} h at {a.rate:g} Hz, {data.n} rows, {size / 1e6:.0f} MB "
-              f"({size / data.n:.0f} bytes a row); rins-cal export wrote it in {t_export:.1f} s")
-        del data
+              f"({size / data.n:.0f} bytes a row)")
+        # export references on the first tenth of the rows, scaled: the former writer
+        # (DataFrame.to_csv, the same shortest round-trip text) and np.savetxt('%.17g')
+        k = max(1, data.n // 10)
+        cols = np.column_stack([data.time[:k], data.dtheta[:k], data.dv[:k]])
+        t_pandas_w = t_savetxt = None
+        try:
+            import pandas as pd
+            t = time.perf_counter()
+            pd.DataFrame(cols).to_csv(tmp / "ref.csv", index=False, lineterminator="\n")
+            t_pandas_w = (time.perf_counter() - t) * data.n / k
+        except ImportError:
+            pass
+        t = time.perf_counter()
+        np.savetxt(tmp / "ref.txt", cols, fmt="%.17g", delimiter=",")
+        t_savetxt = (time.perf_counter() - t) * data.n / k
+        del data, cols
         t_import = _fresh(["import", str(log), "--mapping", str(mapping), "-o", str(tmp / "imp.npz")])
         t = time.perf_counter()
         raw = log.read_bytes()
@@ -91,6 +107,11 @@ def main(argv=None) -> int:
         from rins_cal.dataset import read_dataset
         a_, b_ = read_dataset(src), read_dataset(tmp / "imp.npz")
         same = np.array_equal(a_.dtheta, b_.dtheta) and np.array_equal(a_.dv, b_.dv)
+    print(f"  rins-cal export (in process, log + mapping)            : {t_export:7.2f} s")
+    if t_pandas_w is not None:
+        print(f"  reference: DataFrame.to_csv, scaled from a tenth      : {t_pandas_w:7.2f} s   "
+              f"(export / to_csv = {t_export / t_pandas_w:.2f})")
+    print(f"  reference: np.savetxt('%.17g'), scaled from a tenth    : {t_savetxt:7.2f} s")
     print(f"  rins-cal import (fresh process, parse + checks + write): {t_import:7.2f} s   target < 30 s")
     print(f"  reference: read the file's bytes                        : {t_bytes:7.2f} s")
     print(f"  reference: numpy C text parse (np.fromstring, sep=' ')  : {t_numpy:7.2f} s")
@@ -98,7 +119,9 @@ def main(argv=None) -> int:
         print(f"  reference: pandas.read_csv (C engine)                   : {t_pandas:7.2f} s")
         print(f"  import / pandas floor: {t_import / t_pandas:.2f}x")
     print(f"  round trip export -> import bit-identical: {same}")
-    return 0 if same else 1
+    import os
+    print(f"  load average at the end: {os.getloadavg()[0]:.2f}")
+    return 0 if same and t_import < 30.0 else 1
 
 
 if __name__ == "__main__":
