@@ -29,7 +29,7 @@ from . import units  # noqa: E402
 from .outputs import atomic_write  # noqa: E402
 
 __all__ = ["FORMATS", "figure_paths", "source_figure", "group_figure", "budget_bars", "sweep_figure",
-           "budget_figure_stems", "write_budget_figures", "PAPER_FIGURE_GROUPS"]
+           "budget_figure_stems", "write_budget_figures", "budget_figure_jobs", "PAPER_FIGURE_GROUPS"]
 
 FORMATS = ("png", "svg")
 #: the paper's Figures 4 and 5: which sources each shows
@@ -342,18 +342,24 @@ def budget_figure_stems(budget_rows_or_names, folder: str | Path) -> list[Path]:
     return stems
 
 
-def write_budget_figures(budget, folder: str | Path) -> list[Path]:
-    """All figures of a budget into ``folder``; returns the files written."""
+def budget_figure_jobs(budget, folder: str | Path) -> list[tuple]:
+    """The figures of a budget as independent jobs ``(function, args, kwargs)``, each
+    returning the files it wrote (so they can be drawn in parallel)."""
     folder = Path(folder)
-    out = budget_bars(budget, folder / "budget-bars")
+    jobs = [(budget_bars, (budget, folder / "budget-bars"), {})]
     for sec in dict.fromkeys(r.section for r in budget.rows):
         if sec != "scenario":
-            out += budget_bars(budget, folder / f"budget-bars-{sec}", section=sec)
+            jobs.append((budget_bars, (budget, folder / f"budget-bars-{sec}"), {"section": sec}))
     for r in budget.rows:
-        out += source_figure(r, folder / f"error-{r.section}-{r.name}",
-                             subtitle=f"scheme {budget.summary['scheme']}, {budget.summary['hours']:g} h")
+        jobs.append((source_figure, (r, folder / f"error-{r.section}-{r.name}"),
+                     {"subtitle": f"scheme {budget.summary['scheme']}, {budget.summary['hours']:g} h"}))
     for key, (title, src) in PAPER_FIGURE_GROUPS.items():
         rows = [r for r in budget.rows if r.section == "scenario" and r.name in src]
         if rows:
-            out += group_figure(rows, title, folder / key)
-    return out
+            jobs.append((group_figure, (rows, title, folder / key), {}))
+    return jobs
+
+
+def write_budget_figures(budget, folder: str | Path) -> list[Path]:
+    """All figures of a budget into ``folder``; returns the files written."""
+    return [p for fn, args, kw in budget_figure_jobs(budget, folder) for p in fn(*args, **kw)]

@@ -56,8 +56,9 @@ def test_budget_figures_are_readable(tmp_path, checked, monkeypatch):
 def test_every_budget_figure_is_readable(tmp_path, checked, monkeypatch):
     """The default budget's figures (every row, both sections, fig4 and fig5) at 100 h."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    rc = main(["budget", "--runs", "4", "--no-cache", "--quiet", "--init-attitude", "0.02,0.02,0.08",
-               "--plot", str(tmp_path / "figs")])
+    # sync: the figures drawn in this process, where the checking savefig is patched (not in forked workers)
+    rc = main(["budget", "--runs", "4", "--no-cache", "--quiet", "--scheduler", "sync",
+               "--init-attitude", "0.02,0.02,0.08", "--plot", str(tmp_path / "figs")])
     assert rc == 0
     for stem in ("budget-bars", "budget-bars-after", "error-scenario-all", "fig4-gyro", "fig5-accel"):
         assert stem in checked

@@ -80,6 +80,28 @@ def _plots():
     return plots
 
 
+def _figure_job(fn, args, kw):
+    return fn(*args, **kw)
+
+
+def draw_figures(jobs: list, workers: int | None = None) -> list:
+    """Run figure jobs ``(function, args, kwargs)`` (each returns the files it wrote) in
+    worker processes forked from this one, one figure a task (a figure costs about a
+    second of text layout in matplotlib; the default budget draws 13, with --calibration
+    26), or here when fork is unavailable or there is one worker (``--scheduler sync``:
+    everything in this process); files in job order."""
+    from ..parallel import TaskRunner, _can_fork, default_workers
+
+    workers = workers or default_workers()
+    if workers < 2 or len(jobs) < 2 or not _can_fork():
+        return [p for fn, a, kw in jobs for p in fn(*a, **kw)]
+    out: list = [None] * len(jobs)
+    with TaskRunner("fork", workers) as tr:
+        for i, files in tr.run(_figure_job, jobs):
+            out[i] = files
+    return [p for files in out for p in files]
+
+
 def default_cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "rins-cal"
@@ -212,8 +234,10 @@ def run(args) -> int:
     reused = sum(r.cached for r in b.rows)
     if reused:
         print(f"reused {reused} of {len(b.rows)} rows from {ctx.cache.folder}", file=sys.stderr)
-    ctx.write(b, b.format_table(), lambda d: _plots().write_budget_figures(b, d))
+    ctx.write(b, b.format_table(), lambda d: draw_figures(_plots().budget_figure_jobs(b, d),
+                                                          1 if args.scheduler == "sync" else args.workers))
     return 0
 
 
-__all__ = ["add_parser", "run", "add_common_run_options", "RunContext", "default_cache_dir", "parse_triple"]
+__all__ = ["add_parser", "run", "add_common_run_options", "RunContext", "default_cache_dir", "parse_triple",
+           "draw_figures"]
