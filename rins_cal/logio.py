@@ -756,7 +756,9 @@ def render_mapping_markdown(root=None) -> str:
             "`rins-cal export DATASET -o LOG [--layout csv|psins]` writes the increments (rad, m/s), the time "
             "stamps and the optional channels, with the shortest decimal that reads back to the same double, "
             "and beside the log the mapping that imports it again: export then import gives bit-identical "
-            "increments, and the same calibration from `fit` (tested).", "",
+            "increments, and the same calibration from `fit` (tested). The rows are written block by block "
+            "with Python's shortest float repr (about 3x faster than `DataFrame.to_csv`, measured side by side "
+            "by `benchmarks/bench_import.py`).", "",
             "### Worked example", "",
             "`datasets/example-log.csv` (made by `datasets/make_example_log.py`) is a 5 min, 10 Hz log as a "
             "foreign logger writes it: receiver time, gyro rates in deg/s and specific force in g on the "
