@@ -683,6 +683,7 @@ def _warm(cases: Sequence[Case], output_step: float, factory) -> None:
         if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and (id(eng), tab.gyro_arw, tab.accel_vrw) not in noise:
             noise.add((id(eng), tab.gyro_arw, tab.accel_vrw))
             eng._noise_paths(tab.gyro_arw, tab.accel_vrw, [np.random.default_rng(0)])
+            eng.noise(tab.gyro_arw, tab.accel_vrw)        # loads the covariance kernel (result not kept)
         p = tab.processes()
         if p and (id(eng), p) not in procs:
             procs.add((id(eng), p))
