@@ -170,7 +170,7 @@ class TaskRunner:
             yield from self._run_forked(fn, args_list)
             return
         if self._pool is not None:
-            yield from self._run_pool(fn, args_list)
+            yield from self._run_batches(fn, args_list, self._pool)
             return
         if self.client is None:
             raise RuntimeError("TaskRunner.run outside of its `with` block")
@@ -193,19 +193,22 @@ class TaskRunner:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        # tasks go in contiguous batches of about a tenth of a worker's share: fewer round trips
-        # between processes (each costs a wake-up of both), still a fine progress display
-        size = max(1, len(args_list) // (10 * self.workers))
-        batches = [list(range(a, min(len(args_list), a + size))) for a in range(0, len(args_list), size)]
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(batches))),
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(args_list))),
                                    mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
         try:
-            for b, results in self._run_pool(_run_batch, [(fn, [args_list[i] for i in idx]) for idx in batches],
-                                             pool):
-                for i, r in zip(batches[b], results):
-                    yield i, r
+            yield from self._run_batches(fn, args_list, pool)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
+
+    def _run_batches(self, fn: Callable, args_list: Sequence[tuple], pool) -> Iterator[tuple[int, Any]]:
+        """Tasks in contiguous batches of about a tenth of a worker's share: fewer hand-overs
+        of a result to this thread (each a wake-up of the other process, or a wait for the
+        GIL of up to its 5 ms switch interval), still a fine progress display."""
+        size = max(1, len(args_list) // (10 * self.workers))
+        batches = [list(range(a, min(len(args_list), a + size))) for a in range(0, len(args_list), size)]
+        for b, results in self._run_pool(_run_batch, [(fn, [args_list[i] for i in idx]) for idx in batches], pool):
+            for i, r in zip(batches[b], results):
+                yield i, r
 
     def _run_pool(self, fn: Callable, args_list: Sequence[tuple], pool=None) -> Iterator[tuple[int, Any]]:
         from concurrent.futures import FIRST_COMPLETED, wait
