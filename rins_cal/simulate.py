@@ -18,6 +18,7 @@ chunks so a long run shows progress and keeps memory bounded.
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -37,7 +38,7 @@ from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState
 from .turntable import Turntable, TurntableBase, encoder_kernel
 
-__all__ = ["ImuData", "simulate", "NOISE_STREAM", "STREAMS"]
+__all__ = ["ImuData", "simulate", "default_threads", "NOISE_STREAM", "STREAMS"]
 
 #: stream numbers of the white noise: gyro NOISE_STREAM, accelerometer NOISE_STREAM + 1
 NOISE_STREAM = 100
@@ -103,15 +104,17 @@ class ImuData:
 
 @numba.njit(cache=True, nogil=True)
 def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_b, gth, tau_state,
-                decay, tau_c, am, ba, raw_g, sg, raw_a, sa, dth_out, dv_out, q_out, lab_out, turn_out,
+                decay, tau_c, am, ba, rng_g, sg, rng_a, sa, dth_out, dv_out, q_out, lab_out, turn_out,
                 seg_labels, seg_turn, axes, seg_state):
     """Fill samples k0 .. k0+n-1.
 
     ``coef[seg, v]`` holds three vectors (constant, cos, sin parts) such that, in segment
     ``seg`` at turn angle theta, ``mat_sb(t) @ vec_b[v] = c0 + c1 cos(theta) + c2 sin(theta)``
     for the base-frame vectors v = (w_ie, f, B, unit gravity); ``gim[seg]`` is the gimbal
-    rate seen in s. The white noise is ``raw_g * sg`` and ``raw_a * sa`` (standard normal
-    draws; a density of 0 adds 0).
+    rate seen in s. The white noise is ``sg`` and ``sa`` times standard normal draws of the
+    generators ``rng_g``, ``rng_a`` (numba's draws are numpy's, bit for bit: three a sample in
+    axis order, the same numbers ``rng.standard_normal((m, 3))`` gives; a density of 0 draws
+    nothing and adds 0).
 
     A sample wholly inside a stop takes a fast path: everything but the thermal lag and
     the noise is constant through the stop, so the constant part of each sum is formed
@@ -173,8 +176,8 @@ def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_
                 for c in range(3):
                     tmp[c] = i3[c]
             for c in range(3):
-                ng = raw_g[j, c] * sg if sg > 0.0 else 0.0
-                na = raw_a[j, c] * sa if sa > 0.0 else 0.0
+                ng = rng_g.standard_normal() * sg if sg > 0.0 else 0.0
+                na = rng_a.standard_normal() * sa if sa > 0.0 else 0.0
                 dth_out[j, c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
                 dv_out[j, c] = pre_dv[c] + na
             q_out[j, 0] = q_stop[0]
@@ -242,9 +245,9 @@ def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_
             dth_out[j, c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
                              + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
                              + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                             + (raw_g[j, c] * sg if sg > 0.0 else 0.0))
+                             + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
             dv_out[j, c] = (am[c, 0] * integ[1, 0] + am[c, 1] * integ[1, 1] + am[c, 2] * integ[1, 2]
-                            + ba[c] * dt + (raw_a[j, c] * sa if sa > 0.0 else 0.0))
+                            + ba[c] * dt + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
         # attitude at the end of the interval: q_ns = q_nb * q(a, theta) * q_bs0
         qb0 = q_seg[seg, 0]
         qb1 = q_seg[seg, 1]
@@ -313,6 +316,34 @@ class _SerialPool:
         pass
 
 
+def default_threads() -> int:
+    """Threads the simulator uses by default: 2 where the machine has them (the main kernel
+    and the side streams), else 1. The data do not depend on it."""
+    return 2 if (os.cpu_count() or 1) >= 2 else 1
+
+
+def _timing_chunk(tstate, k0, m, t_out, keep_out):
+    ts, kp = tstate.chunk(k0, m)
+    t_out[:] = ts
+    if kp is not None:
+        keep_out[:] = kp
+
+
+def _without_rows(a: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """``a`` without the rows ``drop`` (sorted indices), compacted in place: the kept rows
+    move down over the dropped ones run by run (``a[mask]`` costs several times more); the
+    result is a view of ``a``."""
+    if len(drop) == 0:
+        return a
+    dst = int(drop[0])
+    for i, d in enumerate(drop):
+        stop = int(drop[i + 1]) if i + 1 < len(drop) else a.shape[0]
+        run = stop - int(d) - 1
+        a[dst:dst + run] = a[d + 1:stop]
+        dst += run
+    return a[:dst]
+
+
 def _process_chunk(buf, proc, st, rng_gm, rng_rw):
     buf[:] = 0.0
     process_kernel(buf, rng_gm, proc.gm[0], proc.gm[1], proc.gm[2], rng_rw, proc.rrw[1], proc.rrw[2], st.gm, st.rrw)
@@ -353,7 +384,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
              duration: float | None = None, timeline: Timeline | None = None,
              field_n: np.ndarray | None = None, chunk: int = 1 << 20, progress=None,
              base: BaseMotion | None = None, turntable: Turntable | None = None,
-             timing: Timing | None = None) -> ImuData:
+             timing: Timing | None = None, threads: int | None = None) -> ImuData:
     """Simulate the IMU of ``scenario`` with the error realisation ``errors``.
 
     ``errors`` defaults to a draw of the scenario's error table for ``run``; every random
@@ -369,6 +400,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     replaces ``scenario.mat_nb``) and ``timing`` (:class:`rins_cal.timing.Timing`: time
     stamps with jitter, dropped samples). A static base with constant-rate turns takes the
     closed-form path; anything else the quadrature path of :mod:`rins_cal.kinematics`.
+
+    ``threads`` (default :func:`default_threads`): the random streams of the processes, the
+    encoder and the time stamps are drawn on a second thread beside the main kernel; every
+    stream is drawn in order by one thread, so the data are bit-identical for any value.
     """
     if errors is None:
         errors = scenario.errors.draw(scenario.seed, run)
@@ -504,11 +539,15 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         t_stamp = np.empty(n)
         keep = np.ones(n, dtype=bool)
     pbuf = [np.zeros((min(chunk, n), 3)) if p.active else None for p, *_ in states]
-    pool = _SerialPool() if not (any(p.active for p, *_ in states) or encoder is not None) else \
-        ThreadPoolExecutor(max_workers=1)
-    # raw standard normal draws, reused chunk after chunk (the kernel scales them)
-    raw_g = np.zeros((min(chunk, n), 3))
-    raw_a = np.zeros((min(chunk, n), 3))
+    # the side work (processes, encoder, time stamps) draws from its own streams, so running it
+    # on a second thread beside the main kernel cannot change a number: threads=1 gives the same data
+    n_threads = default_threads() if threads is None else int(threads)
+    busy = any(p.active for p, *_ in states) or encoder is not None or tstate is not None
+    pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
+    if general:
+        # raw standard normal draws of the general path, reused chunk after chunk (the kernel scales them)
+        raw_g = np.zeros((min(chunk, n), 3))
+        raw_a = np.zeros((min(chunk, n), 3))
     axes = np.ascontiguousarray(timeline.axis_b)
     # the paper's thermal reading (rins_cal.thermal_paper): a per-sample term added outside the kernel
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \
@@ -516,9 +555,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     g_th = np.zeros((3, 3)) if paper is not None else errors.thermal
     for k0 in range(0, n, chunk):
         m = min(chunk, n - k0)
-        if sg > 0:
+        if general and sg > 0:
             rng_g.standard_normal(out=raw_g[:m])
-        if sa > 0:
+        if general and sa > 0:
             rng_a.standard_normal(out=raw_a[:m])
         sl = slice(k0, k0 + m)
         # the processes and the encoder draw from their own streams: on a second thread,
@@ -532,6 +571,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 timeline.rate, enc_off, turntable.encoder_noise, rng_enc,
                 2 * math.pi / max(turntable.encoder_counts, 1) if turntable.encoder_counts else 0.0,
                 turntable.encoder_counts, encoder[sl], enc_state))
+        if tstate is not None:
+            side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
         if general:
             cap = node_capacity(m, k0 * dt, (k0 + m) * dt, boundaries)
             nodes_t = np.empty(cap)
@@ -558,7 +599,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         else:
             _sim_kernel(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb,
                         gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
-                        am, errors.accel_bias, raw_g[:m], sg, raw_a[:m], sa, dth[sl], dvo[sl],
+                        am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl],
                         q[sl], lab[sl], turn[sl], seg_labels, seg_turn, axes, seg_state)
         if paper is not None:
             dth[sl] += paper.increments(q[sl])
@@ -569,11 +610,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 out += buf[:m]
             if proc.quantum > 0:
                 quantise(out, proc.quantum, st.remainder)
-        if tstate is not None:
-            ts, kp = tstate.chunk(k0, m)
-            t_stamp[sl] = ts
-            if kp is not None:
-                keep[sl] = kp
         if progress is not None:
             progress(k0 + m, n)
     pool.shutdown()
@@ -628,9 +664,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         meta["timing"] = {**timing.to_dict(), "n_nominal": n, "n_dropped": tstate.n_dropped}
         t_out = t_stamp
         if tstate.n_dropped:
-            dth, dvo, q, lab, turn, t_out = (a[keep] for a in (dth, dvo, q, lab, turn, t_stamp))
+            drop = np.flatnonzero(~keep)
+            dth, dvo, q, lab, turn, t_out = (_without_rows(a, drop) for a in (dth, dvo, q, lab, turn, t_stamp))
             if encoder is not None:
-                encoder = encoder[keep]
+                encoder = _without_rows(encoder, drop)
     if encoder is not None:
         meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
     return ImuData(dth, dvo, q, lab, turn, scenario.rate_hz, meta, t_stamp=t_out, encoder=encoder)

@@ -186,6 +186,40 @@ def test_processes_do_not_depend_on_chunk_and_leave_other_streams_alone(static):
     assert "process_state0" not in p.meta["truth"]          # datasets without processes keep their meta
 
 
+def test_data_do_not_depend_on_the_thread_count():
+    """Processes, encoder and time stamps are drawn on a second thread beside the main kernel:
+    one thread or two, the data are bit-identical (each stream is drawn in order by one thread)."""
+    from rins_cal.timing import Timing
+    from rins_cal.turntable import Turntable
+
+    sc = load_scenario("jo2023")
+    e = SensorErrors(gyro_arw=1e-6, accel_vrw=1e-5, gyro_bi_sigma=1e-7, gyro_bi_tau=50.0, gyro_rrw=1e-9,
+                     accel_bi_sigma=1e-5, accel_bi_tau=30.0, accel_rrw=1e-7, gyro_quantum=1e-6, accel_quantum=1e-5)
+    kw = dict(duration=300.0, field_n=FIELD, chunk=7000, timing=Timing(jitter=1e-3, drop_rate=1e-3),
+              turntable=Turntable(encoder=True, encoder_resolution=1e-5, encoder_noise=1e-6))
+    a = simulate(sc, e, threads=1, **kw)
+    b = simulate(sc, e, threads=2, **kw)
+    for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert a.meta["timing"]["n_dropped"] > 0
+
+
+def test_white_noise_is_numpys_stream(static):
+    """The kernels draw the white noise themselves (numba's generator): the numbers are those
+    of ``run_rng(seed, run, stream).standard_normal((n, 3))``, three a sample in axis order."""
+    from rins_cal.sensors import run_rng
+    from rins_cal.simulate import NOISE_STREAM
+
+    arw, vrw = 1e-3, 1e-2
+    d = simulate(static, SensorErrors(gyro_arw=arw, accel_vrw=vrw), duration=50.0, field_n=FIELD, run=2)
+    z = _ideal(static, 50.0)
+    sq = math.sqrt(d.dt)
+    zg = run_rng(static.seed, 2, NOISE_STREAM).standard_normal((d.n, 3))
+    za = run_rng(static.seed, 2, NOISE_STREAM + 1).standard_normal((d.n, 3))
+    assert np.abs((d.dtheta - z.dtheta) / (arw * sq) - zg).max() < 1e-9
+    assert np.abs((d.dv - z.dv) / (vrw * sq) - za).max() < 1e-9
+
+
 def test_processes_on_top_of_every_old_error():
     """On the paper's scenario the processes add to the old errors: the difference to the
     same draw without them is the process alone (quantisation off)."""
