@@ -30,7 +30,10 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "general_kernel"]
+from . import earth
+
+__all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
+           "errors_kernel", "moored_state_kernel", "moored_nodes_kernel", "PHASOR_BLOCK"]
 
 GL_X = np.array([-math.sqrt(0.6), 0.0, math.sqrt(0.6)])
 GL_W = np.array([5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0])
@@ -42,7 +45,7 @@ def node_capacity(m: int, t_lo: float, t_hi: float, boundaries: np.ndarray) -> i
     return 3 * (m + int(n_b) + 1)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _phase_of(tau, p, ph_start, ph_n, ph_t):
     i = ph_start[p]
     last = ph_start[p] + ph_n[p] - 1
@@ -114,7 +117,7 @@ def nodes_kernel(k0, m, dt, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t, gl
     return nn
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle):
     """(theta, theta') of the turn of segment ``seg`` at time t (0, 0 in a stop)."""
     if kinds[seg] == 0:
@@ -133,7 +136,7 @@ def _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_a
     return c0 + x * (c1 + x * (c2 + x * c3)), c1 + x * (2.0 * c2 + 3.0 * x * c3)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _attitude(seg, ph, t, t0s, kinds, rates, axes, mat_bs0, ph_t, ph_c, prof_idx, prof_dur, prof_angle, mat_bs):
     """mat_bs at time t into ``mat_bs``; returns the turn rate theta'."""
     th, dth = _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle)
@@ -146,7 +149,7 @@ def _attitude(seg, ph, t, t0s, kinds, rates, axes, mat_bs0, ph_t, ph_c, prof_idx
     return dth
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _rot(axis, ang, m0, out):
     """out = R(axis, ang) @ m0 (Rodrigues)."""
     c = math.cos(ang)
@@ -167,7 +170,7 @@ def _rot(axis, ang, m0, out):
         out[2, j] = r20 * a0 + r21 * a1 + r22 * a2
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _quat(m, q):
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd)."""
     tr = m[0, 0] + m[1, 1] + m[2, 2]
@@ -189,113 +192,411 @@ def _quat(m, q):
         q[i] *= sg / nrm
 
 
-@numba.njit(cache=True, nogil=True)
-def general_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
-                   t0s, kinds, rates, axes, mat_bs0, coil_b, ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur,
-                   prof_angle, moving, b_mat, b_w, b_dw, b_pos, b_vel, b_acc, e_mat, lever,
-                   w_ie_n, g_n, g_grad, field_n, u_n,
-                   gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, raw_g, sg, raw_a, sa,
-                   dth_out, dv_out, q_out, lab_out, turn_out, seg_labels, seg_turn):
-    """Integrate the nodes of samples k0 .. k0+m-1 and apply the error model.
+# WGS-84 constants of rins_cal.earth, as plain floats for the kernels
+_A = earth.A
+_E2 = earth.E2
+_F = earth.F
+_M = earth._M
+_RATE = earth.RATE
+_GE = earth.GAMMA_E
+_KS = earth.K_SOMIGLIANA
 
-    Base arrays ``b_*`` hold the base state at each node (``moving``) or one row for a
-    static base; ``e_mat`` the base attitude at each sample end (or one row)."""
-    mat_bs = np.zeros((3, 3))
-    w_b = np.zeros(3)
-    f_b = np.zeros(3)
-    bb = np.zeros(3)
-    ub = np.zeros(3)
-    integ = np.zeros((4, 3))
-    tmp = np.zeros(3)
-    qv = np.zeros(4)
-    mat_ns = np.zeros((3, 3))
-    r0 = lever[0]
-    r1 = lever[1]
-    r2 = lever[2]
-    for j in range(m):
-        for v in range(4):
-            for c in range(3):
-                integ[v, c] = 0.0
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def base_vectors_kernel(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
+                        out):
+    """The base-frame vectors of every node: ``out[i]`` = (w_ib_b, f_b, B_b, u_b), the inertial
+    rate of b, the specific force at the IMU centre, the geomagnetic field and the unit
+    gravity direction, all in b, for the base state ``b_*[i]`` (attitude relative to the
+    local level at the IMU centre, rate and its derivative in b, the motion centre's
+    displacement, velocity and acceleration from the site, ENU) and the lever arm.
+
+    The IMU centre is at ``p = p_c + mat_nb r``; its geodetic position is
+    ``lat = lat0 + p_N / M0``, ``lon = lon0 + p_E / (N0 cos lat0)``, ``h = h0 + p_U`` (M0, N0 the
+    radii at the site; ``n0c0 = N0 cos lat0``), with exact first and second derivatives; the
+    local-level velocity ``v_n = (lon' (N + h) cos lat, lat' (M + h), h')`` and its exact
+    derivative, the Earth rate at the current latitude, the transport rate
+    ``w_en = (-lat', lon' cos lat, lon' sin lat)`` and Somigliana gravity at (lat, h):
+
+        w_ib_b = mat_bn (w_ie + w_en) + w_nb_b,   f_b = mat_bn (v_n' + (2 w_ie + w_en) x v_n - g_n).
+
+    sin/cos of the latitude from those of the site and a series in the offset (exact to
+    round-off below 1e-3 rad, 6 km; beyond, libm). Each node is independent (prange): the
+    result does not depend on the number of threads."""
+    for i in numba.prange(b_mat.shape[0]):
+        w0 = b_w[i, 0]
+        w1 = b_w[i, 1]
+        w2 = b_w[i, 2]
+        r0 = lever[0]
+        r1 = lever[1]
+        r2 = lever[2]
+        wr0 = w1 * r2 - w2 * r1
+        wr1 = w2 * r0 - w0 * r2
+        wr2 = w0 * r1 - w1 * r0
+        l0 = b_dw[i, 1] * r2 - b_dw[i, 2] * r1 + w1 * wr2 - w2 * wr1
+        l1 = b_dw[i, 2] * r0 - b_dw[i, 0] * r2 + w2 * wr0 - w0 * wr2
+        l2 = b_dw[i, 0] * r1 - b_dw[i, 1] * r0 + w0 * wr1 - w1 * wr0
+        pE = b_pos[i, 0] + b_mat[i, 0, 0] * r0 + b_mat[i, 0, 1] * r1 + b_mat[i, 0, 2] * r2
+        pN = b_pos[i, 1] + b_mat[i, 1, 0] * r0 + b_mat[i, 1, 1] * r1 + b_mat[i, 1, 2] * r2
+        pU = b_pos[i, 2] + b_mat[i, 2, 0] * r0 + b_mat[i, 2, 1] * r1 + b_mat[i, 2, 2] * r2
+        vE = b_vel[i, 0] + b_mat[i, 0, 0] * wr0 + b_mat[i, 0, 1] * wr1 + b_mat[i, 0, 2] * wr2
+        vN = b_vel[i, 1] + b_mat[i, 1, 0] * wr0 + b_mat[i, 1, 1] * wr1 + b_mat[i, 1, 2] * wr2
+        vU = b_vel[i, 2] + b_mat[i, 2, 0] * wr0 + b_mat[i, 2, 1] * wr1 + b_mat[i, 2, 2] * wr2
+        aE = b_acc[i, 0] + b_mat[i, 0, 0] * l0 + b_mat[i, 0, 1] * l1 + b_mat[i, 0, 2] * l2
+        aN = b_acc[i, 1] + b_mat[i, 1, 0] * l0 + b_mat[i, 1, 1] * l1 + b_mat[i, 1, 2] * l2
+        aU = b_acc[i, 2] + b_mat[i, 2, 0] * l0 + b_mat[i, 2, 1] * l1 + b_mat[i, 2, 2] * l2
+        d = pN / m0
+        h = h0 + pU
+        lat_d = vN / m0
+        lat_dd = aN / m0
+        lon_d = vE / n0c0
+        lon_dd = aE / n0c0
+        if abs(d) < 1e-3:
+            d2 = d * d
+            sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+            cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
+            sl = sin0 * cd + cos0 * sd
+            cl = cos0 * cd - sin0 * sd
+        else:
+            sl = math.sin(lat0 + d)
+            cl = math.cos(lat0 + d)
+        s2 = sl * sl
+        wq = 1.0 - _E2 * s2
+        rs = 1.0 / math.sqrt(wq)
+        rs3 = rs * rs * rs
+        rn = _A * rs
+        rm = _A * (1.0 - _E2) * rs3
+        drn = _A * _E2 * sl * cl * rs3
+        drm = 3.0 * _A * (1.0 - _E2) * _E2 * sl * cl * rs3 * rs * rs
+        ve = lon_d * (rn + h) * cl
+        vn = lat_d * (rm + h)
+        dve = lon_dd * (rn + h) * cl + lon_d * (drn * lat_d + vU) * cl - lon_d * (rn + h) * sl * lat_d
+        dvn = lat_dd * (rm + h) + lat_d * (drm * lat_d + vU)
+        dvu = aU
+        g = _GE * (1.0 + _KS * s2) * rs * (1.0 - 2.0 / _A * (1.0 + _F + _M - 2.0 * _F * s2) * h
+                                              + 3.0 / (_A * _A) * h * h)
+        wie1 = _RATE * cl
+        wie2 = _RATE * sl
+        wen0 = -lat_d
+        wen1 = lon_d * cl
+        wen2 = lon_d * sl
+        c0 = wen0
+        c1 = 2.0 * wie1 + wen1
+        c2 = 2.0 * wie2 + wen2
+        fE = dve + c1 * vU - c2 * vn
+        fN = dvn + c2 * ve - c0 * vU
+        fU = dvu + c0 * vn - c1 * ve + g
+        wi0 = wen0
+        wi1 = wie1 + wen1
+        wi2 = wie2 + wen2
+        for a in range(3):
+            out[i, 0, a] = b_mat[i, 0, a] * wi0 + b_mat[i, 1, a] * wi1 + b_mat[i, 2, a] * wi2 + b_w[i, a]
+            out[i, 1, a] = b_mat[i, 0, a] * fE + b_mat[i, 1, a] * fN + b_mat[i, 2, a] * fU
+            out[i, 2, a] = b_mat[i, 0, a] * field_n[0] + b_mat[i, 1, a] * field_n[1] + b_mat[i, 2, a] * field_n[2]
+            out[i, 3, a] = -b_mat[i, 2, a]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
+                 t0s, kinds, rates, axes, mat_bs0, coil_b, ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur,
+                 prof_angle, moving, vec, e_mat, integ_out, q_out, lab_out, turn_out, seg_labels, seg_turn, scratch):
+    """The ideal integrals of samples k0 .. k0+m-1 by quadrature over their nodes:
+    ``integ_out[j]`` = (Int w_is_s, Int f_s, Int B_s, Int u_s) over the sample, ``q_out[j]`` the
+    exact attitude at its end, its stop label and turn number.
+
+    ``vec[i]`` holds the base-frame vectors of node i (``base_vectors_kernel``), or one row for
+    a static base (``moving`` False); ``e_mat`` the base attitude at each sample end (or one
+    row); ``scratch`` ``(m, 2, 3, 3)`` working space. In a turn about the base axis a by theta(t), ``mat_sb = mat_s0b R(a, -theta)`` and
+    ``R(a, -theta) v = a (a.v) + (v - a (a.v)) cos theta - (a x v) sin theta``. Samples are
+    independent (prange): the result does not depend on the number of threads."""
+    for j in numba.prange(m):
+        i00 = 0.0; i01 = 0.0; i02 = 0.0
+        i10 = 0.0; i11 = 0.0; i12 = 0.0
+        i20 = 0.0; i21 = 0.0; i22 = 0.0
+        i30 = 0.0; i31 = 0.0; i32 = 0.0
         seg = seg_first[j]
         for nd in range(node_ptr[j], node_ptr[j + 1]):
             seg = nodes_seg[nd]
-            t = nodes_t[nd]
             wq = nodes_w[nd]
-            dth = _attitude(seg, nodes_ph[nd], t, t0s, kinds, rates, axes, mat_bs0, ph_t, ph_c, prof_idx, prof_dur,
-                            prof_angle, mat_bs)
             ib = nd if moving else 0
-            # base-frame vectors: Earth + base rate, specific force, field, gravity direction
-            wn0 = b_w[ib, 0]
-            wn1 = b_w[ib, 1]
-            wn2 = b_w[ib, 2]
-            # v_n of the IMU centre: v_c + mat_nb (w x r); a: a_c + mat_nb (w' x r + w x (w x r))
-            wr0 = wn1 * r2 - wn2 * r1
-            wr1 = wn2 * r0 - wn0 * r2
-            wr2 = wn0 * r1 - wn1 * r0
-            lv0 = b_dw[ib, 1] * r2 - b_dw[ib, 2] * r1 + wn1 * wr2 - wn2 * wr1
-            lv1 = b_dw[ib, 2] * r0 - b_dw[ib, 0] * r2 + wn2 * wr0 - wn0 * wr2
-            lv2 = b_dw[ib, 0] * r1 - b_dw[ib, 1] * r0 + wn0 * wr1 - wn1 * wr0
+            turning = kinds[seg] != 0
+            th, dth = _angle(seg, nodes_ph[nd], nodes_t[nd], t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                             prof_angle)
+            c = 1.0
+            s = 0.0
+            if turning:
+                c = math.cos(th)
+                s = math.sin(th)
+            a0 = axes[seg, 0]
+            a1 = axes[seg, 1]
+            a2 = axes[seg, 2]
+            for v in range(4):
+                x0 = vec[ib, v, 0]
+                x1 = vec[ib, v, 1]
+                x2 = vec[ib, v, 2]
+                if v == 2:
+                    x0 += coil_b[seg, 0]
+                    x1 += coil_b[seg, 1]
+                    x2 += coil_b[seg, 2]
+                if turning:
+                    ad = a0 * x0 + a1 * x1 + a2 * x2
+                    y0 = a0 * ad + (x0 - a0 * ad) * c - (a1 * x2 - a2 * x1) * s
+                    y1 = a1 * ad + (x1 - a1 * ad) * c - (a2 * x0 - a0 * x2) * s
+                    y2 = a2 * ad + (x2 - a2 * ad) * c - (a0 * x1 - a1 * x0) * s
+                else:
+                    y0 = x0
+                    y1 = x1
+                    y2 = x2
+                if v == 0 and turning:
+                    # the gimbal's own rate, along the turn axis
+                    y0 += a0 * dth
+                    y1 += a1 * dth
+                    y2 += a2 * dth
+                # mat_sb = mat_bs0^T: column c of mat_bs0
+                z0 = wq * (mat_bs0[seg, 0, 0] * y0 + mat_bs0[seg, 1, 0] * y1 + mat_bs0[seg, 2, 0] * y2)
+                z1 = wq * (mat_bs0[seg, 0, 1] * y0 + mat_bs0[seg, 1, 1] * y1 + mat_bs0[seg, 2, 1] * y2)
+                z2 = wq * (mat_bs0[seg, 0, 2] * y0 + mat_bs0[seg, 1, 2] * y1 + mat_bs0[seg, 2, 2] * y2)
+                if v == 0:
+                    i00 += z0; i01 += z1; i02 += z2
+                elif v == 1:
+                    i10 += z0; i11 += z1; i12 += z2
+                elif v == 2:
+                    i20 += z0; i21 += z1; i22 += z2
+                else:
+                    i30 += z0; i31 += z1; i32 += z2
+        integ_out[j, 0, 0] = i00; integ_out[j, 0, 1] = i01; integ_out[j, 0, 2] = i02
+        integ_out[j, 1, 0] = i10; integ_out[j, 1, 1] = i11; integ_out[j, 1, 2] = i12
+        integ_out[j, 2, 0] = i20; integ_out[j, 2, 1] = i21; integ_out[j, 2, 2] = i22
+        integ_out[j, 3, 0] = i30; integ_out[j, 3, 1] = i31; integ_out[j, 3, 2] = i32
+        # exact attitude at the end of the interval: mat_ns = mat_nb(tb) R(a, theta(tb)) mat_bs0
+        tb = (k0 + j + 1) * dt
+        ph = -1
+        if kinds[seg] != 0 and prof_idx[seg] >= 0:
+            ph = _phase_of(tb - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
+        th, dth = _angle(seg, ph, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle)
+        mat_bs = scratch[j, 0]
+        if kinds[seg] != 0:
+            _rot_into(axes, seg, th, mat_bs0, mat_bs)
+        else:
             for a in range(3):
-                vn = b_vel[ib, a] + b_mat[ib, a, 0] * wr0 + b_mat[ib, a, 1] * wr1 + b_mat[ib, a, 2] * wr2
-                tmp[a] = vn
-            # specific force in n (without the lever terms): a_c + 2 w_ie x v - g(p), p the IMU centre
-            p0 = b_pos[ib, 0] + b_mat[ib, 0, 0] * r0 + b_mat[ib, 0, 1] * r1 + b_mat[ib, 0, 2] * r2
-            p1 = b_pos[ib, 1] + b_mat[ib, 1, 0] * r0 + b_mat[ib, 1, 1] * r1 + b_mat[ib, 1, 2] * r2
-            p2 = b_pos[ib, 2] + b_mat[ib, 2, 0] * r0 + b_mat[ib, 2, 1] * r1 + b_mat[ib, 2, 2] * r2
-            fn0 = b_acc[ib, 0] + 2.0 * (w_ie_n[1] * tmp[2] - w_ie_n[2] * tmp[1]) - g_n[0] - g_grad[0] * p0
-            fn1 = b_acc[ib, 1] + 2.0 * (w_ie_n[2] * tmp[0] - w_ie_n[0] * tmp[2]) - g_n[1] - g_grad[1] * p1
-            fn2 = b_acc[ib, 2] + 2.0 * (w_ie_n[0] * tmp[1] - w_ie_n[1] * tmp[0]) - g_n[2] - g_grad[2] * p2
-            for a in range(3):
-                # mat_bn = mat_nb^T: column a of mat_nb
-                w_b[a] = (b_mat[ib, 0, a] * w_ie_n[0] + b_mat[ib, 1, a] * w_ie_n[1] + b_mat[ib, 2, a] * w_ie_n[2]
-                          + b_w[ib, a])
-                f_b[a] = b_mat[ib, 0, a] * fn0 + b_mat[ib, 1, a] * fn1 + b_mat[ib, 2, a] * fn2
-                bb[a] = (b_mat[ib, 0, a] * field_n[0] + b_mat[ib, 1, a] * field_n[1] + b_mat[ib, 2, a] * field_n[2]
-                         + coil_b[seg, a])
-                ub[a] = b_mat[ib, 0, a] * u_n[0] + b_mat[ib, 1, a] * u_n[1] + b_mat[ib, 2, a] * u_n[2]
-            f_b[0] += lv0
-            f_b[1] += lv1
-            f_b[2] += lv2
-            for c in range(3):
-                # mat_sb = mat_bs^T: column c of mat_bs; gimbal rate along mat_bs0^T axis
-                gs = (mat_bs0[seg, 0, c] * axes[seg, 0] + mat_bs0[seg, 1, c] * axes[seg, 1]
-                      + mat_bs0[seg, 2, c] * axes[seg, 2]) * dth
-                integ[0, c] += wq * (mat_bs[0, c] * w_b[0] + mat_bs[1, c] * w_b[1] + mat_bs[2, c] * w_b[2] + gs)
-                integ[1, c] += wq * (mat_bs[0, c] * f_b[0] + mat_bs[1, c] * f_b[1] + mat_bs[2, c] * f_b[2])
-                integ[2, c] += wq * (mat_bs[0, c] * bb[0] + mat_bs[1, c] * bb[1] + mat_bs[2, c] * bb[2])
-                integ[3, c] += wq * (mat_bs[0, c] * ub[0] + mat_bs[1, c] * ub[1] + mat_bs[2, c] * ub[2])
-        # thermal lag, exact for a constant mean gravity direction over the interval
+                for cc in range(3):
+                    mat_bs[a, cc] = mat_bs0[seg, a, cc]
+        mat_ns = scratch[j, 1]
+        for a in range(3):
+            for cc in range(3):
+                mat_ns[a, cc] = e_mat[j, a, 0] * mat_bs[0, cc] + e_mat[j, a, 1] * mat_bs[1, cc] + e_mat[j, a, 2] * mat_bs[2, cc]
+        _quat(mat_ns, q_out[j])
+        lab_out[j] = seg_labels[seg] if seg == seg_first[j] else -1
+        turn_out[j] = seg_turn[seg]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rot_into(axes, seg, ang, mat_bs0, out):
+    """out = R(axes[seg], ang) @ mat_bs0[seg] (Rodrigues), without array views."""
+    c = math.cos(ang)
+    s = math.sin(ang)
+    ax = axes[seg, 0]
+    ay = axes[seg, 1]
+    az = axes[seg, 2]
+    k = 1.0 - c
+    r00 = c + ax * ax * k; r01 = ax * ay * k - az * s; r02 = ax * az * k + ay * s
+    r10 = ay * ax * k + az * s; r11 = c + ay * ay * k; r12 = ay * az * k - ax * s
+    r20 = az * ax * k - ay * s; r21 = az * ay * k + ax * s; r22 = c + az * az * k
+    for j in range(3):
+        a0 = mat_bs0[seg, 0, j]
+        a1 = mat_bs0[seg, 1, j]
+        a2 = mat_bs0[seg, 2, j]
+        out[0, j] = r00 * a0 + r01 * a1 + r02 * a2
+        out[1, j] = r10 * a0 + r11 * a1 + r12 * a2
+        out[2, j] = r20 * a0 + r21 * a1 + r22 * a2
+
+
+@numba.njit(cache=True, nogil=True)
+def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, rng_g, sg, rng_a, sa,
+                  dth_out, dv_out):
+    """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
+    over the interval) and the white noise (three draws a sample of each generator, in axis
+    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order."""
+    tmp = np.zeros(3)
+    for j in range(m):
         if tau_c > 0.0:
             for c in range(3):
-                u = integ[3, c] / dt
+                u = integ[j, 3, c] / dt
                 tau0 = tau_state[c]
                 tmp[c] = u * dt + (tau0 - u) * (1.0 - decay) * tau_c
                 tau_state[c] = u + (tau0 - u) * decay
         else:
             for c in range(3):
-                tmp[c] = integ[3, c]
-        w0 = integ[0, 0]
-        w1 = integ[0, 1]
-        w2 = integ[0, 2]
+                tmp[c] = integ[j, 3, c]
+        w0 = integ[j, 0, 0]
+        w1 = integ[j, 0, 1]
+        w2 = integ[j, 0, 2]
         for c in range(3):
             dth_out[j, c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
-                             + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
+                             + sm_b[c, 0] * integ[j, 2, 0] + sm_b[c, 1] * integ[j, 2, 1] + sm_b[c, 2] * integ[j, 2, 2]
                              + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                             + (raw_g[j, c] * sg if sg > 0.0 else 0.0))
-            dv_out[j, c] = (am[c, 0] * integ[1, 0] + am[c, 1] * integ[1, 1] + am[c, 2] * integ[1, 2]
-                            + ba[c] * dt + (raw_a[j, c] * sa if sa > 0.0 else 0.0))
-        # exact attitude at the end of the interval
-        tb = (k0 + j + 1) * dt
-        ph = -1
-        if kinds[seg] != 0 and prof_idx[seg] >= 0:
-            ph = _phase_of(tb - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
-        _attitude(seg, ph, tb, t0s, kinds, rates, axes, mat_bs0, ph_t, ph_c, prof_idx, prof_dur, prof_angle, mat_bs)
-        ie = j if moving else 0
-        for a in range(3):
-            for c in range(3):
-                mat_ns[a, c] = e_mat[ie, a, 0] * mat_bs[0, c] + e_mat[ie, a, 1] * mat_bs[1, c] + e_mat[ie, a, 2] * mat_bs[2, c]
-        _quat(mat_ns, qv)
-        for i in range(4):
-            q_out[j, i] = qv[i]
-        lab_out[j] = seg_labels[seg] if seg == seg_first[j] else -1
-        turn_out[j] = seg_turn[seg]
+                             + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+            dv_out[j, c] = (am[c, 0] * integ[j, 1, 0] + am[c, 1] * integ[j, 1, 1] + am[c, 2] * integ[j, 1, 2]
+                            + ba[c] * dt + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sincos(x):
+    """(sin x, cos x): Taylor series to x^17 / x^16 for |x| <= 0.8 (truncation below 1e-19
+    relative; Horner round-off of an ulp or two), libm beyond. The roll, pitch and yaw of a
+    moored ship stay within 30 deg."""
+    if abs(x) > 0.8:
+        return math.sin(x), math.cos(x)
+    z = x * x
+    s = x * (1.0 + z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362880.0 + z * (
+        -1.0 / 39916800.0 + z * (1.0 / 6227020800.0 + z * (-1.0 / 1307674368000.0 + z / 355687428096000.0))))))))
+    c = 1.0 + z * (-0.5 + z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40320.0 + z * (-1.0 / 3628800.0 + z * (
+        1.0 / 479001600.0 + z * (-1.0 / 87178291200.0 + z / 20922789888000.0)))))))
+    return s, c
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc):
+    """Attitude, body rate and its derivative, the centre's displacement and its derivatives
+    at row n from the six channels ``ch`` (yaw, pitch, roll, sway, surge, heave) x (value,
+    first and second derivative)."""
+    sy, cy = _sincos(ch[0, 0])
+    sp, cp = _sincos(ch[1, 0])
+    sr, cr = _sincos(ch[2, 0])
+    # Rz(-yaw) = [[cy, sy, 0], [-sy, cy, 0], [0, 0, 1]]; Rx(p) = [[1, 0, 0], [0, cp, -sp], [0, sp, cp]];
+    # Ry(r) = [[cr, 0, sr], [0, 1, 0], [-sr, 0, cr]]
+    q00 = cr; q01 = 0.0; q02 = sr
+    q10 = sp * sr; q11 = cp; q12 = -sp * cr
+    q20 = -cp * sr; q21 = sp; q22 = cp * cr
+    e00 = cy * q00 + sy * q10; e01 = cy * q01 + sy * q11; e02 = cy * q02 + sy * q12
+    e10 = -sy * q00 + cy * q10; e11 = -sy * q01 + cy * q11; e12 = -sy * q02 + cy * q12
+    e20 = q20; e21 = q21; e22 = q22
+    for a in range(3):
+        mat[n, a, 0] = mean[a, 0] * e00 + mean[a, 1] * e10 + mean[a, 2] * e20
+        mat[n, a, 1] = mean[a, 0] * e01 + mean[a, 1] * e11 + mean[a, 2] * e21
+        mat[n, a, 2] = mean[a, 0] * e02 + mean[a, 1] * e12 + mean[a, 2] * e22
+    if w.shape[0] == 0:
+        return
+    yd = ch[0, 1]; pd = ch[1, 1]; rd = ch[2, 1]
+    ydd = ch[0, 2]; pdd = ch[1, 2]; rdd = ch[2, 2]
+    # a = Rx^T e3 (-yd) = (0, sp, cp) (-yd); b = a + e1 pd; w = Ry^T b + e2 rd
+    a1 = -yd * sp
+    a2 = -yd * cp
+    rb0 = cr * pd - sr * a2
+    rb1 = a1
+    rb2 = sr * pd + cr * a2
+    w[n, 0] = rb0
+    w[n, 1] = rb1 + rd
+    w[n, 2] = rb2
+    # ad = Rx^T e3 (-ydd) - (e1 pd) x a ; bd = ad + e1 pdd
+    bd0 = pdd
+    bd1 = -ydd * sp + pd * a2
+    bd2 = -ydd * cp - pd * a1
+    # wd = Ry^T bd - (e2 rd) x (Ry^T b) + e2 rdd ; e2 x (x, y, z) = (z, 0, -x)
+    dw[n, 0] = cr * bd0 - sr * bd2 - rd * rb2
+    dw[n, 1] = bd1 + rdd
+    dw[n, 2] = sr * bd0 + cr * bd2 + rd * rb0
+    for a in range(3):
+        pos[n, a] = hm[a, 0] * ch[3, 0] + hm[a, 1] * ch[4, 0] + hm[a, 2] * ch[5, 0]
+        vel[n, a] = hm[a, 0] * ch[3, 1] + hm[a, 1] * ch[4, 1] + hm[a, 2] * ch[5, 1]
+        acc[n, a] = hm[a, 0] * ch[3, 2] + hm[a, 1] * ch[4, 2] + hm[a, 2] * ch[5, 2]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def moored_state_kernel(t, amp, omega, phase, ncomp, mean, hm, mat, w, dw, pos, vel, acc, scratch):
+    """State of a moored ship (:class:`rins_cal.moored.MooredMotion`) at any times ``t``:
+    channels (yaw, pitch, roll, sway, surge, heave) ``c`` = sum of
+    ``amp[c, i] sin(omega[c, i] t + phase[c, i])`` over ``i < ncomp[c]``, with their exact first
+    and second derivatives; ``mat_nb = mean Rz(-yaw) Rx(pitch) Ry(roll)``,
+    ``w_nb_b = Ry^T (Rx^T e3 (-yaw') + e1 pitch') + e2 roll'`` and its derivative; the centre's
+    displacement ``hm (sway, surge, heave)`` and its derivatives (``hm`` the mean heading's
+    rotation). The formulas of ``MooredMotion.state`` (checked against it in the tests),
+    compiled; each time independent. ``scratch`` ``(n, 6, 3)`` working space."""
+    for n in numba.prange(t.shape[0]):
+        tt = t[n]
+        ch = scratch[n]
+        for c in range(6):
+            v0 = 0.0
+            v1 = 0.0
+            v2 = 0.0
+            for i in range(ncomp[c]):
+                arg = omega[c, i] * tt + phase[c, i]
+                sn = math.sin(arg)
+                cs = math.cos(arg)
+                aw = amp[c, i] * omega[c, i]
+                v0 += amp[c, i] * sn
+                v1 += aw * cs
+                v2 -= aw * omega[c, i] * sn
+            ch[c, 0] = v0
+            ch[c, 1] = v1
+            ch[c, 2] = v2
+        _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc)
+
+
+#: samples per block of the moored evaluator's phasor tables
+PHASOR_BLOCK = 256
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt, anchors, steps, offsets, camp, comega, cphase, cstart,
+                        mean, hm, mat, w, dw, pos, vel, acc, e_mat, scratch):
+    """The moored ship's state at the quadrature nodes of samples k0 .. k0+m-1 (and its
+    attitude at their ends) without a sine per component and node: the phasor of component
+    i at the start of sample k is ``anchors[b, i] * steps[k - b B, i]`` (b the block of k,
+    ``B = PHASOR_BLOCK``; ``steps[j] = exp(i omega j dt)`` and the anchors
+    ``exp(i (omega B b dt + phase))`` carried block to block by ``steps[B]``, so the phases
+    stay consistent along the run), at a node of a whole-sample piece times
+    ``offsets[q, i] = exp(i omega dt (1 + x_q) / 2)`` (x_q the Gauss-Legendre abscissae), at
+    the end times ``steps[1]``; a node of a split sample (segment or phase boundary) is
+    evaluated directly from its time. Components are ordered by channel (yaw, pitch, roll,
+    sway, surge, heave), channel c's being ``cstart[c] .. cstart[c + 1]``; ``anchors`` row 0
+    is the block of k0. Each sample is independent of the others (prange): the result does
+    not depend on the thread count. Complex numbers as (re, im) pairs; ``scratch``
+    ``(m, 6 + 2 n_components, 3)`` working space."""
+    nc = camp.shape[0]
+    b0 = k0 // PHASOR_BLOCK
+    no = np.empty((0, 3))
+    for j in numba.prange(m):
+        k = k0 + j
+        b = k // PHASOR_BLOCK - b0
+        r = k - (k // PHASOR_BLOCK) * PHASOR_BLOCK
+        sc = scratch[j]
+        ch = sc[:6]
+        nd0 = node_ptr[j]
+        nnd = node_ptr[j + 1] - nd0
+        ta = k * dt
+        # the phasors at the sample start, once (rows 6.. of the scratch: re, im in columns 0, 1)
+        for i in range(nc):
+            sc[6 + i, 0] = anchors[b, i, 0] * steps[r, i, 0] - anchors[b, i, 1] * steps[r, i, 1]
+            sc[6 + i, 1] = anchors[b, i, 0] * steps[r, i, 1] + anchors[b, i, 1] * steps[r, i, 0]
+        for q in range(nnd + 1):
+            for c in range(6):
+                v0 = 0.0
+                v1 = 0.0
+                v2 = 0.0
+                for i in range(cstart[c], cstart[c + 1]):
+                    pr = sc[6 + i, 0]
+                    pi = sc[6 + i, 1]
+                    if q == nnd:                                   # the sample end
+                        er = steps[1, i, 0]
+                        ei = steps[1, i, 1]
+                    elif nnd == 3:
+                        er = offsets[q, i, 0]
+                        ei = offsets[q, i, 1]
+                    else:
+                        tau = nodes_t[nd0 + q] - ta
+                        ei = math.sin(comega[i] * tau)
+                        er = math.cos(comega[i] * tau)
+                    cs = pr * er - pi * ei
+                    sn = pr * ei + pi * er
+                    aw = camp[i] * comega[i]
+                    v0 += camp[i] * sn
+                    v1 += aw * cs
+                    v2 -= aw * comega[i] * sn
+                ch[c, 0] = v0
+                ch[c, 1] = v1
+                ch[c, 2] = v2
+            if q == nnd:
+                _moored_from_channels(ch, mean, hm, j, e_mat, no, no, no, no, no)
+            else:
+                _moored_from_channels(ch, mean, hm, nd0 + q, mat, w, dw, pos, vel, acc)

@@ -215,14 +215,14 @@ class MooredMotion:
         """Attitude, body rate, and the motion centre's displacement, velocity and
         acceleration at times ``t`` (exact derivatives)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        ang = self.angles(t, 1)
+        ang = self.angles(t, 2)
         rz, rx, ry = _rz(ang[0, :, 0]), _rx(ang[0, :, 1]), _ry(ang[0, :, 2])
         mat_nb = self.mean @ (rz @ rx @ ry)
-        w = self._body_rate(ang, rx, ry)[0]
+        w, dw = self._body_rate(ang, rx, ry, 1)
         d = np.stack([self.channels[c](t, 2) for c in ("sway", "surge", "heave")], -1)   # (3, n, 3)
         mh = self._heading_mat()
         pos, vel, acc = (d[k] @ mh.T for k in range(3))
-        return BaseState(t, mat_nb, w, pos, vel, acc)
+        return BaseState(t, mat_nb, w, pos, vel, acc, dw)
 
     @staticmethod
     def _body_rate(ang, rx, ry, order: int = 0):

@@ -1,8 +1,7 @@
-"""Independent truth generator for IMU data on a moving base (a moored ship).
+"""Independent truth kinematics of IMU data on a moving base (a moored ship).
 
-Written apart from :mod:`rins_cal.simulate` (which integrates a static base in closed
-form) to validate the navigator, the alignment and any simulator that accepts a
-:class:`rins_cal.motion.BaseMotion`. Dense exact kinematics, then quadrature:
+Written apart from :mod:`rins_cal.simulate` to validate it, the navigator and the
+alignment. Dense exact kinematics (plain numpy), then quadrature:
 
 * the IMU point's displacement from the mooring point (north N, east E, up U, lever
   arm included, :meth:`rins_cal.moored.MooredMotion.imu_track`) defines its geodetic
@@ -23,12 +22,10 @@ form) to validate the navigator, the alignment and any simulator that accepts a
   and above; the gimbal's segment boundaries fall on sample boundaries, so every
   integrand is smooth inside a sample).
 
-Sensor errors (:class:`rins_cal.sensors.SensorErrors`): scale factor and
-misalignment, bias, the geomagnetic term (``S_m`` times the field in s, by the same
-quadrature), the thermal lag (exact for the mean gravity direction of each sample, as
-:mod:`rins_cal.simulate`), white noise from the same streams as the simulator
-(:data:`rins_cal.simulate.NOISE_STREAM`). Bias instability, rate random walk and
-quantisation are the instrument simulator's and are refused here.
+The simulator (:func:`rins_cal.simulate.simulate` with a base motion, and
+:func:`simulate_moving` which calls it) computes the same physics compiled, in the same
+frame; this module stays as its independent, plain-numpy check (``tests/test_moored.py``)
+and gives the navigator its reference track.
 
 The reference track (:func:`reference_track`) gives the IMU's true latitude and
 longitude offsets, height and vertical velocity at the end of each sample: the truth
@@ -40,16 +37,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 
 from . import earth
 from .moored import MooredMotion
 from .rotation import mat_to_quat
 from .scenario import Scenario
 from .scheme import Timeline
-from .sensors import SensorErrors, run_rng
+from .sensors import SensorErrors
 
-__all__ = ["kinematics", "reference_track", "ideal_increments", "simulate_moving", "GL3"]
+__all__ = ["imu_track", "kinematics", "reference_track", "ideal_increments", "simulate_moving", "GL3"]
 
 #: three-point Gauss-Legendre nodes on [0, 1] and weights (sum 1)
 GL3 = (np.array([0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6)]), np.array([5.0, 8.0, 5.0]) / 18.0)
@@ -68,13 +64,31 @@ def _radii_and_derivatives(lat, h):
     return m, n, dm, dn
 
 
+def imu_track(motion, t) -> dict:
+    """The IMU point of any base motion at times ``t``: ``MooredMotion.imu_track`` for a moored
+    ship; for another :class:`rins_cal.motion.BaseMotion` the same lever-arm terms from its
+    ``state`` (which must give ``dw_nb_b``): ``p + mat_nb l``, ``v + mat_nb (w x l)``,
+    ``a + mat_nb (w' x l + w x (w x l))``."""
+    if hasattr(motion, "imu_track"):
+        return motion.imu_track(t)
+    st = motion.state(t)
+    if st.dw_nb_b is None:
+        raise ValueError("the base motion gives no angular acceleration (BaseState.dw_nb_b)")
+    lev = np.broadcast_to(np.asarray(motion.lever_b, dtype=float), st.w_nb_b.shape)
+    wl = np.cross(st.w_nb_b, lev)
+    acc = st.acc_n + np.einsum("nij,nj->ni", st.mat_nb, np.cross(st.dw_nb_b, lev) + np.cross(st.w_nb_b, wl))
+    return {"mat_nb": st.mat_nb, "w_nb_b": st.w_nb_b, "dw_nb_b": st.dw_nb_b,
+            "pos_n": st.pos_n + st.mat_nb @ np.asarray(motion.lever_b, dtype=float),
+            "vel_n": st.vel_n + np.einsum("nij,nj->ni", st.mat_nb, wl), "acc_n": acc}
+
+
 def kinematics(motion: MooredMotion, site, t, timeline: Timeline | None = None) -> dict:
     """Exact kinematics of the IMU at times ``t`` (n,): ``lat``, ``lon``, ``h``, ``v_n``,
     ``dv_n`` (local-level velocity and its derivative), ``w_in`` (n, 3), ``mat_ns``
     (n, 3, 3), ``w_is_s`` and ``f_s`` (n, 3). ``site`` is the mooring point; without a
     ``timeline`` the IMU is fixed to the base (mat_bs = I)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    tr = motion.imu_track(t)
+    tr = imu_track(motion, t)
     m0, n0 = (float(x) for x in earth.principal_radii(site.lat, site.alt))
     c0 = math.cos(site.lat)
     p, v, a = tr["pos_n"], tr["vel_n"], tr["acc_n"]
@@ -166,60 +180,28 @@ def _field(scenario: Scenario) -> np.ndarray:
 
 
 def simulate_moving(scenario: Scenario, motion: MooredMotion, errors: SensorErrors | None = None, *, run: int = 0,
-                    duration: float | None = None, timeline: Timeline | None = None, progress=None):
+                    duration: float | None = None, timeline: Timeline | None = None, progress=None,
+                    threads: int | None = None):
     """The IMU of ``scenario`` on the moving base ``motion`` (an :class:`ImuData` with
-    ``meta["motion"]``); the scenario's site is the mooring point, its vehicle heading
-    the mean heading unless the motion gives one. Errors as :func:`rins_cal.simulate.simulate`."""
-    from .simulate import NOISE_STREAM, ImuData, simulate
+    ``meta["motion"]``); the scenario's site is the mooring point, its vehicle heading the
+    mean heading unless the motion gives one. Every error of
+    :func:`rins_cal.simulate.simulate` applies (bias instability, random walk and
+    quantisation included).
+
+    One path: this is :func:`rins_cal.simulate.simulate` with ``base=motion`` (the compiled
+    quadrature path of :mod:`rins_cal.kinematics`, truth in the local level at the IMU
+    centre, transport rate included). This module's dense numpy kinematics
+    (:func:`kinematics`, :func:`ideal_increments`) are its independent check."""
+    from .simulate import simulate
 
     if errors is None:
         errors = scenario.errors.draw(scenario.seed, run)
-    for f in ("gyro_bi_sigma", "gyro_rrw", "accel_bi_sigma", "accel_rrw", "gyro_quantum", "accel_quantum"):
-        if getattr(errors, f, 0.0):
-            raise ValueError(f"the moving-base truth generator does not model {f}; zero it")
-    duration = scenario.duration if duration is None else float(duration)
     if timeline is None:
-        timeline = scenario.scheme.timeline(duration)
+        timeline = scenario.scheme.timeline(scenario.duration if duration is None else float(duration))
     motion = motion.with_mean(scenario.mat_nb)
-    dt = scenario.dt
-    n = int(round(duration * scenario.rate_hz))
-    site = scenario.site
-    field_all = _field(scenario)
-    field_n = field_all if np.any(errors.magnetic) else None
-    dth, dvi, q, u, bint = ideal_increments(motion, site, n, scenario.rate_hz, timeline, field_n, progress)
-    # thermal lag tau' = (u - tau) / T_th, u constant over a sample: exact; settled at the start
-    m_start = kinematics(motion, site, np.array([0.0]), timeline)["mat_ns"][0]
-    tau0 = m_start.T @ (site.g_n / np.linalg.norm(site.g_n))
-    tau_int = u * dt
-    if errors.thermal_tau > 0 and np.any(errors.thermal):
-        decay = math.exp(-dt / errors.thermal_tau)
-        tau = np.empty((n + 1, 3))
-        tau[0] = tau0
-        for c in range(3):
-            zi = np.array([decay * tau0[c]])
-            tau[1:, c] = lfilter([1.0 - decay], [1.0, -decay], u[:, c], zi=zi)[0]
-        tau_int = u * dt + (tau[:-1] - u) * (1.0 - decay) * errors.thermal_tau
-    ng = errors.gyro_arw * math.sqrt(dt)
-    na = errors.accel_vrw * math.sqrt(dt)
-    dth_m = dth @ errors.gyro_matrix.T + errors.gyro_bias * dt + bint @ errors.magnetic.T + tau_int @ errors.thermal.T
-    dv_m = dvi @ errors.accel_matrix.T + errors.accel_bias * dt
-    if ng > 0:
-        dth_m += ng * run_rng(scenario.seed, run, NOISE_STREAM).standard_normal((n, 3))
-    if na > 0:
-        dv_m += na * run_rng(scenario.seed, run, NOISE_STREAM + 1).standard_normal((n, 3))
-    # the metadata of the static simulator for the same scenario and timeline, then the motion
-    meta = simulate(scenario, errors, run=run, duration=dt, timeline=timeline, field_n=field_all).meta
-    meta["duration"] = duration
-    meta["motion"] = motion.to_dict()
-    meta["truth"]["mat_nb"] = motion.mean.tolist()
-    meta["truth"]["q_ns0"] = mat_to_quat(m_start).tolist()
-    meta["truth"]["thermal_state0"] = tau0.tolist()
-    meta["truth"]["generator"] = "rins_cal.moving_truth (Gauss-Legendre 3 on exact kinematics)"
-    label = np.full(n, -1, dtype=np.int8)
-    turn = np.zeros(n, dtype=np.int16)
-    tmid = (np.arange(n) + 0.5) * dt
-    seg = timeline.segment_of(tmid)
-    still = timeline.kind[seg] == 0
-    label[still] = timeline.label[seg][still]
-    turn[:] = timeline.turn[seg]
-    return ImuData(dth_m, dv_m, q, label, turn, scenario.rate_hz, meta)
+    d = simulate(scenario, errors, run=run, duration=duration, timeline=timeline, field_n=_field(scenario),
+                 base=motion, progress=progress, threads=threads)
+    d.meta["truth"]["mat_nb"] = motion.mean.tolist()
+    d.meta["truth"]["generator"] = ("rins_cal.simulate general path (Gauss-Legendre 3 on exact kinematics, "
+                                    "local level at the IMU centre)")
+    return d

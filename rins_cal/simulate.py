@@ -33,7 +33,10 @@ from .sensors import SensorErrors, run_rng
 from .processes import ProcessState, TriadProcess, process_kernel, quantise
 from .thermal_paper import PaperThermal
 from .config import InputError
-from .kinematics import GL_W, GL_X, general_kernel, node_capacity, nodes_kernel
+from . import earth
+from .kinematics import (GL_W, GL_X, PHASOR_BLOCK, base_vectors_kernel, errors_kernel, ideal_kernel,
+                         moored_nodes_kernel, node_capacity, nodes_kernel)
+from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState
 from .turntable import Turntable, TurntableBase, encoder_kernel
@@ -363,9 +366,63 @@ def _phase_tables(timeline: Timeline):
             np.array([p.duration for p in profs]), np.array([p.angle for p in profs]))
 
 
+def _moored_tables(motion) -> tuple:
+    """The channels of a :class:`rins_cal.moored.MooredMotion` as the compiled evaluator wants
+    them: (amp, omega, phase) ``(6, K)`` in the order yaw, pitch, roll, sway, surge, heave, the
+    component counts, the mean attitude and the mean heading's rotation."""
+    names = ("yaw", "pitch", "roll", "sway", "surge", "heave")
+    k = max(1, max(len(motion.channels[c].amp) for c in names))
+    tabs = np.zeros((3, 6, k))
+    ncomp = np.zeros(6, dtype=np.int64)
+    for i, c in enumerate(names):
+        w = motion.channels[c]
+        ncomp[i] = len(w.amp)
+        tabs[0, i, :ncomp[i]], tabs[1, i, :ncomp[i]], tabs[2, i, :ncomp[i]] = w.amp, w.omega, w.phase
+    return (tabs[0].copy(), tabs[1].copy(), tabs[2].copy(), ncomp, np.ascontiguousarray(motion.mean, dtype=float),
+            np.ascontiguousarray(motion._heading_mat(), dtype=float))
+
+
+class _MooredPhasors:
+    """The phasor tables of :func:`rins_cal.kinematics.moored_nodes_kernel` for one run: every
+    component of every channel as (amplitude, omega, channel), ``exp(i omega j dt)`` for
+    ``j = 0 .. PHASOR_BLOCK``, the node offsets, and the block anchors, made on demand in
+    block order from the start of the run (so the same for any chunking) and kept at unit
+    modulus."""
+
+    def __init__(self, motion, dt):
+        amp, omega, phase, ncomp, self.mean, self.hm = _moored_tables(motion)
+        sel = [(c, i) for c in range(6) for i in range(ncomp[c])]
+        self.amp = np.array([amp[c, i] for c, i in sel])
+        self.omega = np.array([omega[c, i] for c, i in sel])
+        self.phase = np.array([phase[c, i] for c, i in sel])
+        self.start = np.concatenate([[0], np.cumsum(ncomp)]).astype(np.int64)
+        self.dt = dt
+        j = np.arange(PHASOR_BLOCK + 1)[:, None] * dt
+        self.steps = np.ascontiguousarray(np.stack([np.cos(self.omega * j), np.sin(self.omega * j)], -1))
+        off = (1.0 + GL_X)[:, None] * (0.5 * dt)
+        self.offsets = np.ascontiguousarray(np.stack([np.cos(self.omega * off), np.sin(self.omega * off)], -1))
+        self.anchors = [np.stack([np.cos(self.phase), np.sin(self.phase)], -1)]
+
+    def anchors_for(self, b0, b1):
+        """Anchors of blocks b0 .. b1 (b0 never decreasing), ``(b1 - b0 + 1, n_components, 2)``."""
+        st = self.steps[PHASOR_BLOCK]
+        first = getattr(self, "first", 0)
+        while first + len(self.anchors) <= b1:
+            a = self.anchors[-1]
+            nxt = np.stack([a[:, 0] * st[:, 0] - a[:, 1] * st[:, 1], a[:, 0] * st[:, 1] + a[:, 1] * st[:, 0]], -1)
+            self.anchors.append(nxt / np.hypot(nxt[:, 0], nxt[:, 1])[:, None])
+        out = np.ascontiguousarray(np.stack(self.anchors[b0 - first:b1 - first + 1]))
+        drop = b0 - first                       # blocks before b0 are done: keep memory bounded
+        if drop > 0:
+            del self.anchors[:drop]
+            self.first = b0
+        return out
+
+
 def _base_arrays(base, t, lever):
-    """Base state at times ``t`` as the general kernel wants it (contiguous arrays); the
-    angular acceleration by 4th-order central differences if the motion does not give it."""
+    """Base state at times ``t`` as the kernels want it (contiguous arrays), through the
+    motion's ``state``; the angular acceleration by 4th-order central differences if the
+    motion does not give it."""
     st = base.state(t)
     dw = getattr(st, "dw_nb_b", None)
     if dw is None:
@@ -436,6 +493,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                              fix=f"give a jitter below {dt:g} s, or a lower sample rate") from None
     site = scenario.site
     mat_nb = np.asarray(scenario.mat_nb, dtype=float)
+    if isinstance(base, MooredMotion):
+        base = base.with_mean(scenario.mat_nb)          # about the scenario's heading unless it has its own
     if isinstance(base, StaticBase):
         mat_nb, base = np.asarray(base.mat_nb, dtype=float), None
     elif isinstance(base, TurntableBase) and base.still:
@@ -516,15 +575,22 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         coil = (np.ascontiguousarray(field_b, dtype=float) if field_b is not None
                 else np.zeros((len(timeline), 3)))
         kinds = timeline.kind.astype(np.int8)
-        g = site.g
-        g_grad = g / site.radius * np.array([-1.0, -1.0, 2.0])
-        u_n = np.ascontiguousarray(g_n / np.linalg.norm(g_n))
         mat_bs0_all = np.ascontiguousarray(timeline.mat_bs0, dtype=float)
         seg_first = np.empty(chunk, dtype=np.int64)
         node_ptr = np.empty(chunk + 1, dtype=np.int64)
+        integ = np.empty((chunk, 4, 3))
+        scratch = np.empty((chunk, 2, 3, 3))
         if base is None:
-            static = (mat_nb[None].copy(), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)),
-                      np.zeros((1, 3)))
+            static_vec = np.ascontiguousarray(vecs_b[None])
+            static_mat = np.ascontiguousarray(mat_nb)
+        else:
+            # the truth's frame: the local level at the IMU centre (rins_cal.kinematics.base_vectors_kernel)
+            m0, n0 = (float(x) for x in earth.principal_radii(site.lat, site.alt))
+            geo = (site.lat, float(np.sin(site.lat)), float(np.cos(site.lat)), site.alt, m0,
+                   n0 * float(np.cos(site.lat)), np.ascontiguousarray(field_n, dtype=float))
+            phasors = _MooredPhasors(base, dt) if isinstance(base, MooredMotion) else None
+            if phasors is not None:
+                scratch_ch = np.empty((chunk, 6 + len(phasors.amp), 3))
     encoder = None
     if turntable is not None and turntable.encoder:
         encoder = np.empty((n, 2))
@@ -544,10 +610,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     n_threads = default_threads() if threads is None else int(threads)
     busy = any(p.active for p, *_ in states) or encoder is not None or tstate is not None
     pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
-    if general:
-        # raw standard normal draws of the general path, reused chunk after chunk (the kernel scales them)
-        raw_g = np.zeros((min(chunk, n), 3))
-        raw_a = np.zeros((min(chunk, n), 3))
     axes = np.ascontiguousarray(timeline.axis_b)
     # the paper's thermal reading (rins_cal.thermal_paper): a per-sample term added outside the kernel
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \
@@ -555,10 +617,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     g_th = np.zeros((3, 3)) if paper is not None else errors.thermal
     for k0 in range(0, n, chunk):
         m = min(chunk, n - k0)
-        if general and sg > 0:
-            rng_g.standard_normal(out=raw_g[:m])
-        if general and sa > 0:
-            rng_a.standard_normal(out=raw_a[:m])
         sl = slice(k0, k0 + m)
         # the processes and the encoder draw from their own streams: on a second thread,
         # beside the main kernel (all kernels release the GIL)
@@ -582,20 +640,28 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             nn = nodes_kernel(k0, m, dt, timeline.t0, timeline.duration, kinds, prof_idx, ph_start, ph_n, ph_t,
                               GL_X, GL_W, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, seg_state)
             if base is not None:
-                t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
-                arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
-                b_node = tuple(a[:nn] for a in arrs)
-                e_mat = np.ascontiguousarray(arrs[0][nn:])
+                if phasors is not None:
+                    arrs = tuple(np.empty(sh) for sh in ((nn, 3, 3),) + ((nn, 3),) * 5)
+                    e_mat = np.empty((m, 3, 3))
+                    ph_ = phasors
+                    moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt,
+                                        ph_.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK),
+                                        ph_.steps, ph_.offsets, ph_.amp, ph_.omega, ph_.phase, ph_.start, ph_.mean,
+                                        ph_.hm, *arrs, e_mat, scratch_ch[:m])
+                else:
+                    t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
+                    arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
+                    e_mat = np.ascontiguousarray(arrs[0][nn:])
+                vec = np.empty((nn, 4, 3))
+                base_vectors_kernel(*(a[:nn] for a in arrs), lever, *geo, vec)
             else:
-                b_node = static
-                e_mat = static[0]
-            general_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
-                           timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
-                           prof_idx, prof_dur, prof_angle, base is not None, *b_node, e_mat, lever,
-                           site.w_ie_n, g_n, g_grad, field_n, u_n,
-                           gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
-                           am, errors.accel_bias, raw_g[:m], sg, raw_a[:m], sa, dth[sl], dvo[sl], q[sl], lab[sl],
-                           turn[sl], seg_labels, seg_turn)
+                vec, e_mat = static_vec, np.broadcast_to(static_mat, (m, 3, 3))
+            ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
+                         timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
+                         prof_idx, prof_dur, prof_angle, base is not None, vec, e_mat, integ[:m], q[sl], lab[sl],
+                         turn[sl], seg_labels, seg_turn, scratch[:m])
+            errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
+                          am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
         else:
             _sim_kernel(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb,
                         gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
@@ -656,6 +722,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if timeline.gimbal0 is not None:
             meta["segments"]["gimbal0"] = timeline.gimbal0.tolist()
             meta["segments"]["gimbal_axis"] = timeline.gimbal_axis.tolist()
+    if isinstance(base, MooredMotion):
+        meta["motion"] = base.to_dict()                 # what the navigator reads (rins_cal.moored.motion_from_meta)
+        meta["truth"]["frame"] = "local level (ENU) at the IMU centre"
     if base is not None:
         meta["base"] = base.to_dict() if hasattr(base, "to_dict") else {"kind": type(base).__name__,
                                                                         "lever_b": lever.tolist()}

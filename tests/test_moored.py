@@ -94,6 +94,38 @@ def test_zero_motion_reproduces_the_static_simulator():
     assert np.array_equal(a.label, b.label) and np.array_equal(a.turn, b.turn)
 
 
+def test_compiled_moored_state_is_the_motion_model():
+    """The simulator's compiled evaluator of a moored ship against MooredMotion.state (numpy),
+    dw_nb_b included (now given analytically by state and checked by differences above)."""
+    from rins_cal.kinematics import moored_state_kernel
+    from rins_cal.simulate import _moored_tables
+
+    for mot in (_motion(), load_motion("sea-state-4").with_mean(np.eye(3))):
+        t = np.linspace(0.0, 900.0, 4001)
+        st = mot.state(t)
+        out = tuple(np.empty(s_) for s_ in ((len(t), 3, 3),) + ((len(t), 3),) * 5)
+        moored_state_kernel(t, *_moored_tables(mot), *out, np.empty((len(t), 6, 3)))
+        for a, b in zip(out, (st.mat_nb, st.w_nb_b, st.dw_nb_b, st.pos_n, st.vel_n, st.acc_n)):
+            assert np.abs(a - b).max() <= 1e-14 * max(1.0, np.abs(b).max())
+
+
+def test_one_fast_path_agrees_with_the_dense_kinematics():
+    """simulate_moving is the simulator's compiled general path; its ideal increments agree
+    with moving_truth's plain-numpy quadrature of the same exact kinematics (local level at
+    the IMU centre, transport rate) at round-off, lever arm, gimbal turns and all."""
+    from rins_cal.moving_truth import ideal_increments
+
+    sc = load_scenario("jo2023").with_(rate_hz=20.0)
+    mot = _motion()
+    d = simulate_moving(sc, mot, SensorErrors(), duration=200.0)
+    tl = sc.scheme.timeline(200.0)
+    dth, dv, q, _, _ = ideal_increments(mot, sc.site, d.n, sc.rate_hz, tl)
+    assert np.abs(d.dtheta - dth).max() < 2e-17 + 1e-14 * np.abs(dth).max()
+    assert np.abs(d.dv - dv).max() < 1e-14 * np.abs(dv).max()
+    assert np.abs(mat_to_rotvec(quat_to_mat(d.q_ns) @ np.swapaxes(quat_to_mat(q), 1, 2))).max() < 1e-14
+    assert d.meta["motion"]["kind"] == "moored" and "local level" in d.meta["truth"]["frame"]
+
+
 def test_kinematics_against_solve_ivp():
     """Integrate the navigation equations (DOP853) driven by the generator's rate and
     specific force: they must give back the motion's own track and attitude."""

@@ -185,11 +185,14 @@ def test_base_rates_are_the_derivatives_of_the_attitude(kind):
 
 def test_general_path_against_an_independent_integration(scenario):
     """Ramped, jerk-limited turns of a non-orthogonal gimbal on a rolling, heaving ship with a
-    lever arm: the simulator's increments against solve_ivp of the rate (ship rate, checked
-    against its attitude above, plus the numpy timeline's gimbal rate) and of the specific
-    force from numerically differentiating the IMU centre's position p_n(t) + mat_nb(t) r
-    (Coriolis of the relative velocity, first-order gravity gradient), over samples in a
-    stop, in a phase of a turn and across phase boundaries."""
+    lever arm: the simulator's increments against solve_ivp of the rate and specific force of
+    the independent dense kinematics (:func:`rins_cal.moving_truth.kinematics`, numpy: the
+    local level at the IMU centre, Earth rate at its latitude, transport rate, Somigliana
+    gravity; itself checked against the navigation equations in tests/test_moored.py) and
+    the numpy timeline's gimbal, over samples in a stop, in a phase of a turn and across
+    phase boundaries."""
+    from rins_cal.moving_truth import kinematics
+
     sc = scenario.with_(rate_hz=20.0)
     lever = np.array([1.2, -0.7, 2.5])
     ship = _Ship(lever)
@@ -197,35 +200,13 @@ def test_general_path_against_an_independent_integration(scenario):
     tl = sc.scheme.timeline(120.0, turntable=tt)
     d = simulate(sc, SensorErrors(), duration=120.0, field_n=FIELD, base=ship, timeline=tl)
     site = sc.site
-    w_ie, g_n, g, radius = site.w_ie_n, site.g_n, site.g, site.radius
 
     def mat_ns(t):
-        return ship.mat(t) @ tl.mat_bs(t)
+        return kinematics(ship, site, t, tl)["mat_ns"]
 
-    def r_n(t):
-        return ship.pos(t) + np.einsum("nij,j->ni", ship.mat(t), lever)
-
-    h = 1e-2
-    c1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / (12 * h)            # 4th-order first derivative
-    c2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / (12 * h * h)    # 4th-order second derivative
-
-    def rhs(t, _y):
-        tv = np.array([t])
-        # rate: Earth and ship in b, seen in s, plus the gimbal's (numpy timeline, not the kernel)
-        st = ship.state(tv)
-        m_bs = tl.mat_bs(tv)[0]
-        m_nb = st.mat_nb[0]
-        i = tl.segment_of(t)
-        w_s = m_bs.T @ (m_nb.T @ w_ie + st.w_nb_b[0]) + tl.w_bs_s(tv)[0]
-        # specific force: the IMU centre's motion by differences (smooth: the ship only)
-        rs = r_n(t + h * np.arange(-2.0, 3.0))
-        v = c1 @ rs
-        a = c2 @ rs
-        p = rs[2]
-        g_p = g_n + g / radius * np.array([-p[0], -p[1], 2 * p[2]])
-        f_s = (m_nb @ m_bs).T @ (a + 2 * np.cross(w_ie, v) - g_p)
-        assert i >= 0
-        return np.concatenate([w_s, f_s])
+    def rhs(tau, _y, ta):
+        k = kinematics(ship, site, np.array([ta + tau]), tl)
+        return np.concatenate([k["w_is_s"][0], k["f_s"][0]])
 
     seg = d.meta["segments"]
     t_turn = seg["t0"][1]                                   # the first turn starts here
@@ -236,11 +217,15 @@ def test_general_path_against_an_independent_integration(scenario):
     picks += [int((t_turn + prof.duration) * 20) + 2]
     for k in picks:
         ta, tb = k / 20.0, (k + 1) / 20.0
-        sol = solve_ivp(rhs, (ta, tb), np.zeros(6), method="DOP853", rtol=1e-10, atol=1e-14)
+        # over exactly dt from ta (tb - ta of the rounded times is off by up to 1e-13 relative)
+        sol = solve_ivp(rhs, (0.0, sc.dt), np.zeros(6), method="DOP853", rtol=1e-13, atol=1e-18, args=(ta,))
         ref = sol.y[:, -1]
         assert np.abs(d.dtheta[k] - ref[:3]).max() < 1e-14, (k, d.dtheta[k] - ref[:3])
-        # the reference's own floor: 4th-order differences of metre-sized positions
-        assert np.abs(d.dv[k] - ref[3:]).max() < 2e-11, (k, d.dv[k] - ref[3:])
+        assert np.abs(d.dv[k] - ref[3:]).max() < 1e-15, (k, d.dv[k] - ref[3:])
+        # and against 20-point Gauss-Legendre of the same kinematics: the 3-point rule is exact to round-off
+        x20, w20 = np.polynomial.legendre.leggauss(20)
+        f20 = kinematics(ship, site, ta + (x20 + 1) * sc.dt / 2, tl)["f_s"]
+        assert np.abs(d.dv[k] - (f20 * w20[:, None]).sum(0) * sc.dt / 2).max() < 1e-15
         # the attitude at the end of the interval is the exact one
         assert np.abs(quat_to_mat(d.q_ns[k]) - mat_ns(np.array([tb]))[0]).max() < 1e-14
 
