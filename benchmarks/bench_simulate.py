@@ -15,6 +15,20 @@ encoder channel, time-stamp jitter and dropped samples: the closed-form path wit
 normal draws a sample instead of 6; (b) the same on a real table: trapezoidal jerk-limited
 turns, a non-orthogonal inner axis and a wobbling, drifting base, which take the
 quadrature path (rins_cal.kinematics).
+
+The moving base (SPEC "moored base"): the moored preset ``moored-5deg-8s`` (5 deg roll at
+8 s, pitch, yaw, heave, surge, sway, a 4.5 m lever arm) under the same 16-position scheme,
+through the one moving-base path (``simulate_moving`` = ``simulate(base=motion)``, the
+compiled quadrature path in the local level at the IMU centre), with the preset's errors and
+with every new sensor error; the reference in the same run is the plain-numpy dense
+kinematics of ``rins_cal.moving_truth.ideal_increments`` (what ``simulate --motion`` ran
+before), timed on the first tenth of the run and scaled.
+
+Floors measured in the same run: the normal draws alone, with the simulator's own draws
+(numba's scalar ``standard_normal``, bit-identical to numpy's): 6 a sample (both white
+noises) and 18 (white noise, Gauss-Markov and random walk on both triads, the "every new
+error" case). The simulator runs the main kernel and the side streams on two threads
+(``threads=2``); the data do not depend on it.
 """
 from __future__ import annotations
 
@@ -154,6 +168,46 @@ def main(argv=None):
         rows[label] = (wall, cpu)
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
 
+    # ---- the moving base
+    from rins_cal.moored import load_motion
+    from rins_cal.moving_truth import ideal_increments, simulate_moving
+
+    motion = load_motion("moored-5deg-8s")
+    moving_cases = [("(m) moored-5deg-8s, jo2023 errors + accelerometer noise", cases[1][1]),
+                    ("(m) moored-5deg-8s, every new sensor error", e_real)]
+    for label, errors in moving_cases:
+        simulate_moving(preset, motion, errors, duration=60.0)
+        wall, cpu = best_of(lambda: simulate_moving(preset, motion, errors, duration=duration), args.repeat)
+        rows[label] = (wall, cpu)
+        print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
+    n_ref = n // 10
+    tl = preset.scheme.timeline(duration)
+    m_ref = motion.with_mean(preset.mat_nb)
+    wall_np, cpu_np = best_of(lambda: ideal_increments(m_ref, preset.site, n_ref, preset.rate_hz, tl), 1)
+    rows["numpy moving"] = (wall_np * n / n_ref, cpu_np * n / n_ref)
+    print(f"| reference: moving_truth.ideal_increments (plain numpy dense kinematics, the former "
+          f"simulate --motion), first tenth scaled | {n_ref / wall_np / 1e6:.2f} M | {n_ref / cpu_np / 1e6:.2f} M | "
+          f"{wall_np * n / n_ref:.3f} s |")
+
+    import numba
+
+    @numba.njit(nogil=True)
+    def _draws(rng, k, out):
+        for i in range(out.shape[0]):
+            acc = 0.0
+            for _ in range(k):
+                acc += rng.standard_normal()
+            out[i] = acc
+
+    sink = np.empty(n)
+    _draws(run_rng(preset.seed, 0, NOISE_STREAM), 1, sink[:10])
+    floors = {}
+    for k in (6, 18):
+        wall_k, cpu_k = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
+        floors[k] = wall_k
+        print(f"| floor: the simulator's normal draws alone, {k} a sample, one thread | {n / wall_k / 1e6:.2f} M | "
+              f"{n / cpu_k / 1e6:.2f} M | {wall_k:.3f} s |")
+
     wall_ref, cpu_ref = best_of(noise_only, args.repeat)
     print(f"| reference: numpy white noise alone, 6 normals a sample | {n / wall_ref / 1e6:.2f} M | "
           f"{n / cpu_ref / 1e6:.2f} M | {wall_ref:.3f} s |")
@@ -184,6 +238,15 @@ def main(argv=None):
         w = rows[label][0]
         print(f"{label.split(')')[0]}): {w / last:.2f}x the plain path's time, {w / wall_ref:.2f}x drawing the plain "
               f"path's noise; target 5 M samples/s: {'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
+    w_np = rows["numpy moving"][0]
+    for label, _ in moving_cases:
+        w = rows[label][0]
+        print(f"{label}: {w_np / w:.1f}x faster than the numpy dense kinematics; target 5 M samples/s: "
+              f"{'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
+    print(f"floor of every new error on two threads (18 draws split over two streams' threads): "
+          f"{2 * n / floors[18] / 1e6:.2f} M samples/s; on one: {n / floors[18] / 1e6:.2f} M")
+    import os
+    print(f"load average during the run: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
 
 if __name__ == "__main__":
     main()

@@ -3,25 +3,42 @@
 The constant-rate closed form of :mod:`rins_cal.simulate` covers a static base and
 constant-rate turns. Everything else comes here: ramped (trapezoidal, jerk-limited)
 turns and any :class:`rins_cal.motion.BaseMotion` (a wobbling turntable base, a rolling
-ship) with its lever arm. Per sample interval ``[ta, tb]``:
+ship) with its lever arm. It is the one moving-base path: ``rins-cal simulate --motion``
+and :func:`rins_cal.moving_truth.simulate_moving` call it.
 
-    dtheta = Int w_is_s dt,   w_is_s = mat_sb(t) (mat_bn(t) w_ie_n + w_nb_b(t)) + w_bs_s(t)
-    dv     = Int mat_sb(t) f_b(t) dt,
-    f_b    = mat_bn (a_n + 2 w_ie_n x v_n - g_n(p)) + w_nb_b' x r + w_nb_b x (w_nb_b x r)
+**Frame of the truth**: the local level (ENU) at the IMU centre's current position, the
+frame the strapdown mechanises in; the base attitude ``mat_nb(t)`` is relative to it. Per
+sample interval ``[ta, tb]``:
 
-for the IMU centre at ``p = p_c + mat_nb r`` (p_c the base centre, r the lever arm in b, a_n and v_n the
-acceleration and velocity of the IMU centre relative to the Earth:
-``v_n = v_c + mat_nb (w_nb_b x r)``, the base centre's ``a_c`` plus the lever terms), with
-the Coriolis term of the relative velocity and normal gravity at the displaced position to
-first order, ``g_n(p) = g_n + (g / R) (-p_E, -p_N, 2 p_U)``. The transport rate of a base
-that stays within metres of its site is below 1e-12 rad/s and is left out.
+    dtheta = Int w_is_s dt,   w_is_s = mat_sb(t) w_ib_b(t) + w_bs_s(t),
+    w_ib_b = mat_bn (w_ie + w_en) + w_nb_b,
+    dv     = Int mat_sb(t) f_b(t) dt,   f_b = mat_bn (v_n' + (2 w_ie + w_en) x v_n - g_n(lat, h))
+
+for the IMU centre at ``p = p_c + mat_nb r`` (p_c the motion centre's displacement from the
+site, r the lever arm in b), at the geodetic position ``lat = lat0 + p_N / M0``,
+``lon = lon0 + p_E / (N0 cos lat0)``, ``h = h0 + p_U`` (``M0``, ``N0`` the radii plus height
+at the site), with the local-level velocity ``v_n = (lon' (N + h) cos lat, lat' (M + h), h')``
+and its exact derivative, the Earth rate at the current latitude, the transport rate
+``w_en = (-lat', lon' cos lat, lon' sin lat)`` and Somigliana gravity at (lat, h)
+(:func:`base_vectors_kernel`). The same definitions as :mod:`rins_cal.moving_truth` (the
+independent numpy version, and the navigator's reference track). A base that does not
+translate and has no lever arm stays at the site: the static physics exactly.
 
 The interval is cut at every segment boundary and every phase boundary of a turn profile
 (where the angular acceleration or jerk jumps), and each piece is integrated by 3-point
-Gauss-Legendre quadrature: exact for polynomials of degree 5, so for the gimbal rate of any
-profile and, at 100 Hz, to round-off for the rotating vectors (the error is of order
-``(w h)^6 / 2e6`` of the integrand for a rate w: 1e-24 for 6 deg/s, 1e-20 for a ship
-rolling 10 deg at 0.1 Hz). The attitude at the end of each interval is the exact one.
+Gauss-Legendre quadrature: exact for polynomials of degree 5, so for the gimbal rate of
+any profile; for the rotating vectors the error over a piece of length h is
+``h^7 f^(6) / 2016000`` (f the integrand): for a rate w about ``(w h)^6 / 2e6`` of the
+integrand, 1e-24 for 6 deg/s at 100 Hz, below 1e-21 m/s for a ship rolling 5 deg at 8 s
+(checked against ``solve_ivp`` and 20-point Gauss-Legendre at 20 Hz to 1e-15,
+``tests/test_turntable.py``). The attitude at the end of each interval is the exact one.
+
+Kernels: :func:`nodes_kernel` (the nodes), the base state at the nodes (a moored ship by
+:func:`moored_nodes_kernel`, block phasors, no sine per component and node; any other
+motion through its ``state``), :func:`base_vectors_kernel` (the physics above),
+:func:`ideal_kernel` (the gimbal and the quadrature), :func:`errors_kernel` (the sensor
+errors, in sample order). The first three run over samples in parallel (numba ``prange``):
+every sample is computed alone, so the data do not depend on the number of threads.
 """
 from __future__ import annotations
 
@@ -33,7 +50,7 @@ import numpy as np
 from . import earth
 
 __all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
-           "errors_kernel", "moored_state_kernel", "moored_nodes_kernel", "PHASOR_BLOCK"]
+           "errors_kernel", "moored_nodes_kernel", "PHASOR_BLOCK"]
 
 GL_X = np.array([-math.sqrt(0.6), 0.0, math.sqrt(0.6)])
 GL_W = np.array([5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0])
@@ -457,9 +474,11 @@ def _sincos(x):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc):
-    """Attitude, body rate and its derivative, the centre's displacement and its derivatives
-    at row n from the six channels ``ch`` (yaw, pitch, roll, sway, surge, heave) x (value,
-    first and second derivative)."""
+    """The formulas of ``MooredMotion.state``: ``mat_nb = mean Rz(-yaw) Rx(pitch) Ry(roll)``,
+    ``w_nb_b = Ry^T (Rx^T e3 (-yaw') + e1 pitch') + e2 roll'`` and its derivative, the centre's
+    displacement ``hm (sway, surge, heave)`` and its derivatives (``hm`` the mean heading's
+    rotation), at row n, from the six channels ``ch`` (yaw, pitch, roll, sway, surge, heave)
+    x (value, first and second derivative). With ``w`` of length 0 only the attitude."""
     sy, cy = _sincos(ch[0, 0])
     sp, cp = _sincos(ch[1, 0])
     sr, cr = _sincos(ch[2, 0])
@@ -500,37 +519,6 @@ def _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc):
         pos[n, a] = hm[a, 0] * ch[3, 0] + hm[a, 1] * ch[4, 0] + hm[a, 2] * ch[5, 0]
         vel[n, a] = hm[a, 0] * ch[3, 1] + hm[a, 1] * ch[4, 1] + hm[a, 2] * ch[5, 1]
         acc[n, a] = hm[a, 0] * ch[3, 2] + hm[a, 1] * ch[4, 2] + hm[a, 2] * ch[5, 2]
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def moored_state_kernel(t, amp, omega, phase, ncomp, mean, hm, mat, w, dw, pos, vel, acc, scratch):
-    """State of a moored ship (:class:`rins_cal.moored.MooredMotion`) at any times ``t``:
-    channels (yaw, pitch, roll, sway, surge, heave) ``c`` = sum of
-    ``amp[c, i] sin(omega[c, i] t + phase[c, i])`` over ``i < ncomp[c]``, with their exact first
-    and second derivatives; ``mat_nb = mean Rz(-yaw) Rx(pitch) Ry(roll)``,
-    ``w_nb_b = Ry^T (Rx^T e3 (-yaw') + e1 pitch') + e2 roll'`` and its derivative; the centre's
-    displacement ``hm (sway, surge, heave)`` and its derivatives (``hm`` the mean heading's
-    rotation). The formulas of ``MooredMotion.state`` (checked against it in the tests),
-    compiled; each time independent. ``scratch`` ``(n, 6, 3)`` working space."""
-    for n in numba.prange(t.shape[0]):
-        tt = t[n]
-        ch = scratch[n]
-        for c in range(6):
-            v0 = 0.0
-            v1 = 0.0
-            v2 = 0.0
-            for i in range(ncomp[c]):
-                arg = omega[c, i] * tt + phase[c, i]
-                sn = math.sin(arg)
-                cs = math.cos(arg)
-                aw = amp[c, i] * omega[c, i]
-                v0 += amp[c, i] * sn
-                v1 += aw * cs
-                v2 -= aw * omega[c, i] * sn
-            ch[c, 0] = v0
-            ch[c, 1] = v1
-            ch[c, 2] = v2
-        _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc)
 
 
 #: samples per block of the moored evaluator's phasor tables
@@ -587,11 +575,11 @@ def moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt, anchors, steps, offsets, c
                         tau = nodes_t[nd0 + q] - ta
                         ei = math.sin(comega[i] * tau)
                         er = math.cos(comega[i] * tau)
-                    cs = pr * er - pi * ei
+                    # a sin(w t + p) and its derivatives from the phasor (cos, sin) of w t + p
                     sn = pr * ei + pi * er
                     aw = camp[i] * comega[i]
                     v0 += camp[i] * sn
-                    v1 += aw * cs
+                    v1 += aw * (pr * er - pi * ei)
                     v2 -= aw * comega[i] * sn
                 ch[c, 0] = v0
                 ch[c, 1] = v1

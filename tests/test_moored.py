@@ -95,18 +95,37 @@ def test_zero_motion_reproduces_the_static_simulator():
 
 
 def test_compiled_moored_state_is_the_motion_model():
-    """The simulator's compiled evaluator of a moored ship against MooredMotion.state (numpy),
-    dw_nb_b included (now given analytically by state and checked by differences above)."""
-    from rins_cal.kinematics import moored_state_kernel
-    from rins_cal.simulate import _moored_tables
+    """The simulator's evaluator of a moored ship (block phasors, rins_cal.kinematics.
+    moored_nodes_kernel) against MooredMotion.state (numpy; dw_nb_b now given analytically
+    and checked by differences above): at the Gauss-Legendre nodes of whole samples, at the
+    nodes of a sample cut in two (evaluated from their times) and at the sample ends, late
+    in a run (blocks carried from the start), for one sinusoid a channel and a sea state."""
+    from rins_cal.kinematics import GL_X, PHASOR_BLOCK, moored_nodes_kernel
+    from rins_cal.simulate import _MooredPhasors
 
+    dt, m = 0.01, 1000
     for mot in (_motion(), load_motion("sea-state-4").with_mean(np.eye(3))):
-        t = np.linspace(0.0, 900.0, 4001)
+        ph = _MooredPhasors(mot, dt)
+        k0 = 137 * PHASOR_BLOCK                       # 350 s into the run
+        ph.anchors_for(0, k0 // PHASOR_BLOCK - 1)
+        counts = np.full(m, 3)
+        counts[500] = 6                               # sample 500 cut at its middle
+        node_ptr = np.concatenate([[0], np.cumsum(counts)])
+        ks = k0 + np.arange(m)
+        t = [((k + 0.5 + GL_X / 2) * dt) if c == 3 else
+             np.concatenate([(k + 0.25 + GL_X / 4) * dt, (k + 0.75 + GL_X / 4) * dt]) for k, c in zip(ks, counts)]
+        t = np.concatenate(t)
+        nn = len(t)
+        out = tuple(np.empty(sh) for sh in ((nn, 3, 3),) + ((nn, 3),) * 5)
+        e_mat = np.empty((m, 3, 3))
+        moored_nodes_kernel(k0, m, node_ptr, t, dt, ph.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK),
+                            ph.steps, ph.offsets, ph.amp, ph.omega, ph.phase, ph.start, ph.mean, ph.hm, *out, e_mat,
+                            np.empty((m, 6 + len(ph.amp), 3)))
         st = mot.state(t)
-        out = tuple(np.empty(s_) for s_ in ((len(t), 3, 3),) + ((len(t), 3),) * 5)
-        moored_state_kernel(t, *_moored_tables(mot), *out, np.empty((len(t), 6, 3)))
+        # 350 s carries 6e-14 s of rounding in a time value: the reference's own phases are that uncertain
         for a, b in zip(out, (st.mat_nb, st.w_nb_b, st.dw_nb_b, st.pos_n, st.vel_n, st.acc_n)):
-            assert np.abs(a - b).max() <= 1e-14 * max(1.0, np.abs(b).max())
+            assert np.abs(a - b).max() <= 1e-13 * max(1.0, np.abs(b).max())
+        assert np.abs(e_mat - mot.state((ks + 1.0) * dt).mat_nb).max() < 1e-13
 
 
 def test_one_fast_path_agrees_with_the_dense_kinematics():
@@ -124,6 +143,28 @@ def test_one_fast_path_agrees_with_the_dense_kinematics():
     assert np.abs(d.dv - dv).max() < 1e-14 * np.abs(dv).max()
     assert np.abs(mat_to_rotvec(quat_to_mat(d.q_ns) @ np.swapaxes(quat_to_mat(q), 1, 2))).max() < 1e-14
     assert d.meta["motion"]["kind"] == "moored" and "local level" in d.meta["truth"]["frame"]
+
+
+def test_moving_base_data_do_not_depend_on_chunk_or_threads():
+    """The parallel kernels compute every sample alone and the phasor anchors are carried
+    block by block from the start of the run: any chunking, one thread or two, the same bits."""
+    import numba
+
+    from rins_cal.simulate import simulate
+
+    sc = load_scenario("jo2023").with_(rate_hz=50.0)
+    e = sc.errors.draw(sc.seed, 1)
+    e.accel_vrw, e.gyro_bi_sigma, e.gyro_bi_tau = 1e-4, 1e-8, 100.0
+    mot = load_motion("sea-state-4")
+    a = simulate(sc, e, duration=120.0, base=mot)
+    old = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        b = simulate(sc, e, duration=120.0, base=mot, chunk=777, threads=1)
+    finally:
+        numba.set_num_threads(old)
+    for k in ("dtheta", "dv", "q_ns", "label", "turn"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
 
 
 def test_kinematics_against_solve_ivp():
@@ -199,3 +240,31 @@ def test_strapdown_moving_base_10h_stays_at_the_algorithm_floor():
     last = np.abs(r.pos_err[r.time >= 32400]).max()
     assert first < 10 * floor and last < 1.5 * first + 1e-5
     assert np.abs(r.att_err).max() < 1e-8          # 6e-9 rad: the coning truncation of the roll at 20 Hz
+
+
+@pytest.mark.slow
+def test_moving_base_simulation_and_strapdown_10h_100hz():
+    """10 h at 100 Hz (36 M samples) on the moored preset, error-free, through the one fast
+    moving-base path and the strapdown (rins_cal.navigate, vertical from the reference).
+
+    Bounds, as measured (load 10 on 2 cores: 42 s simulation, 67 s navigation): the attitude
+    error stays at 2.8e-11 rad and does not grow from the first hour to the last; that is the
+    strapdown's two-subsample coning truncation for the 8 s roll (1/125 of the 6e-9 rad the
+    20 Hz test sees: it scales with (w T)^3), not the simulator, whose increments agree with
+    the independent quadrature to 1e-14 relative. The position error stays at 2.5 times the
+    trapezoidal position rule's floor T^2/12 * 2 a_max (3.7e-5 m at 100 Hz), bounded."""
+    sc = load_scenario("jo2023").with_(rate_hz=100.0)
+    mot = load_motion("moored-5deg-8s")
+    d = simulate_moving(sc, mot, SensorErrors(), duration=36000.0)
+    r = navigate(d, vertical="reference")
+    del d
+    T = 2.0 / sc.rate_hz
+    a_max = np.abs(mot.with_mean(np.eye(3)).imu_track(np.linspace(0, 600, 6001))["acc_n"][:, :2]).max()
+    floor = T ** 2 / 12 * 2 * a_max
+    first, last = r.time <= 3600, r.time >= 32400
+    att = np.abs(r.att_err)
+    assert att.max() < 1e-10
+    assert att[last].max() < 1.5 * att[first].max() + 1e-12
+    pos = np.abs(r.pos_err)
+    assert pos.max() < 5 * floor
+    assert pos[last].max() < 1.5 * pos[first].max() + 1e-6
