@@ -382,6 +382,20 @@ def _moored_tables(motion) -> tuple:
             np.ascontiguousarray(motion._heading_mat(), dtype=float))
 
 
+class _NodeBuffers:
+    """The general path's node arrays, grown to the largest chunk seen and reused."""
+
+    def __init__(self):
+        self.cap = -1
+
+    def get(self, cap: int):
+        if cap > self.cap:
+            self.cap = cap
+            self.arrays = (np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                           tuple(np.empty(sh) for sh in ((cap, 3, 3),) + ((cap, 3),) * 5), np.empty((cap, 4, 3)))
+        return self.arrays
+
+
 class _MooredPhasors:
     """The phasor tables of :func:`rins_cal.kinematics.moored_nodes_kernel` for one run: every
     component of every channel as (amplitude, omega, channel), ``exp(i omega j dt)`` for
@@ -580,6 +594,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         node_ptr = np.empty(chunk + 1, dtype=np.int64)
         integ = np.empty((chunk, 4, 3))
         scratch = np.empty((chunk, 2, 3, 3))
+        bufs = _NodeBuffers()                    # reused chunk after chunk (fresh arrays cost page faults)
+        e_mat_buf = np.empty((chunk, 3, 3))
         if base is None:
             static_vec = np.ascontiguousarray(vecs_b[None])
             static_mat = np.ascontiguousarray(mat_nb)
@@ -633,16 +649,13 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
         if general:
             cap = node_capacity(m, k0 * dt, (k0 + m) * dt, boundaries)
-            nodes_t = np.empty(cap)
-            nodes_w = np.empty(cap)
-            nodes_seg = np.empty(cap, dtype=np.int64)
-            nodes_ph = np.empty(cap, dtype=np.int64)
+            nodes_t, nodes_w, nodes_seg, nodes_ph, arrs_all, vec_all = bufs.get(cap)
             nn = nodes_kernel(k0, m, dt, timeline.t0, timeline.duration, kinds, prof_idx, ph_start, ph_n, ph_t,
                               GL_X, GL_W, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, seg_state)
             if base is not None:
                 if phasors is not None:
-                    arrs = tuple(np.empty(sh) for sh in ((nn, 3, 3),) + ((nn, 3),) * 5)
-                    e_mat = np.empty((m, 3, 3))
+                    arrs = tuple(a[:nn] for a in arrs_all)
+                    e_mat = e_mat_buf[:m]
                     ph_ = phasors
                     moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt,
                                         ph_.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK),
@@ -652,7 +665,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
                     arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
                     e_mat = np.ascontiguousarray(arrs[0][nn:])
-                vec = np.empty((nn, 4, 3))
+                vec = vec_all[:nn]
                 base_vectors_kernel(*(a[:nn] for a in arrs), lever, *geo, vec)
             else:
                 vec, e_mat = static_vec, np.broadcast_to(static_mat, (m, 3, 3))
