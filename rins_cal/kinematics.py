@@ -37,8 +37,10 @@ Kernels: :func:`nodes_kernel` (the nodes), the base state at the nodes (a moored
 :func:`moored_nodes_kernel`, block phasors, no sine per component and node; any other
 motion through its ``state``), :func:`base_vectors_kernel` (the physics above),
 :func:`ideal_kernel` (the gimbal and the quadrature), :func:`errors_kernel` (the sensor
-errors, in sample order). The first three run over samples in parallel (numba ``prange``):
-every sample is computed alone, so the data do not depend on the number of threads.
+errors, in sample order). The first three compute every sample (node) alone and release the
+GIL: the simulator runs them on two halves of a chunk on two threads, and the data do not
+depend on the number of threads (numba's ``prange`` would do the same but triples the
+compile time).
 """
 from __future__ import annotations
 
@@ -219,7 +221,7 @@ _GE = earth.GAMMA_E
 _KS = earth.K_SOMIGLIANA
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def base_vectors_kernel(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
                         out):
     """The base-frame vectors of every node: ``out[i]`` = (w_ib_b, f_b, B_b, u_b), the inertial
@@ -238,9 +240,9 @@ def base_vectors_kernel(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, lever, lat0, sin0
         w_ib_b = mat_bn (w_ie + w_en) + w_nb_b,   f_b = mat_bn (v_n' + (2 w_ie + w_en) x v_n - g_n).
 
     sin/cos of the latitude from those of the site and a series in the offset (exact to
-    round-off below 1e-3 rad, 6 km; beyond, libm). Each node is independent (prange): the
-    result does not depend on the number of threads."""
-    for i in numba.prange(b_mat.shape[0]):
+    round-off below 1e-3 rad, 6 km; beyond, libm). Each node is independent: the result
+    does not depend on how the nodes are split between threads."""
+    for i in range(b_mat.shape[0]):
         w0 = b_w[i, 0]
         w1 = b_w[i, 1]
         w2 = b_w[i, 2]
@@ -313,7 +315,7 @@ def base_vectors_kernel(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, lever, lat0, sin0
             out[i, 3, a] = -b_mat[i, 2, a]
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
                  t0s, kinds, rates, axes, mat_bs0, coil_b, ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur,
                  prof_angle, moving, vec, e_mat, integ_out, q_out, lab_out, turn_out, seg_labels, seg_turn, scratch):
@@ -325,8 +327,8 @@ def ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg
     a static base (``moving`` False); ``e_mat`` the base attitude at each sample end (or one
     row); ``scratch`` ``(m, 2, 3, 3)`` working space. In a turn about the base axis a by theta(t), ``mat_sb = mat_s0b R(a, -theta)`` and
     ``R(a, -theta) v = a (a.v) + (v - a (a.v)) cos theta - (a x v) sin theta``. Samples are
-    independent (prange): the result does not depend on the number of threads."""
-    for j in numba.prange(m):
+    independent: the result does not depend on how they are split between threads."""
+    for j in range(m):
         i00 = 0.0; i01 = 0.0; i02 = 0.0
         i10 = 0.0; i11 = 0.0; i12 = 0.0
         i20 = 0.0; i21 = 0.0; i22 = 0.0
@@ -525,7 +527,7 @@ def _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc):
 PHASOR_BLOCK = 256
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt, anchors, steps, offsets, camp, comega, cphase, cstart,
                         mean, hm, mat, w, dw, pos, vel, acc, e_mat, scratch):
     """The moored ship's state at the quadrature nodes of samples k0 .. k0+m-1 (and its
@@ -538,13 +540,13 @@ def moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt, anchors, steps, offsets, c
     the end times ``steps[1]``; a node of a split sample (segment or phase boundary) is
     evaluated directly from its time. Components are ordered by channel (yaw, pitch, roll,
     sway, surge, heave), channel c's being ``cstart[c] .. cstart[c + 1]``; ``anchors`` row 0
-    is the block of k0. Each sample is independent of the others (prange): the result does
-    not depend on the thread count. Complex numbers as (re, im) pairs; ``scratch``
+    is the block of k0. Each sample is independent of the others: the result does not
+    depend on how they are split between threads. Complex numbers as (re, im) pairs; ``scratch``
     ``(m, 6 + 2 n_components, 3)`` working space."""
     nc = camp.shape[0]
     b0 = k0 // PHASOR_BLOCK
     no = np.empty((0, 3))
-    for j in numba.prange(m):
+    for j in range(m):
         k = k0 + j
         b = k // PHASOR_BLOCK - b0
         r = k - (k // PHASOR_BLOCK) * PHASOR_BLOCK

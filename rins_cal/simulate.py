@@ -382,6 +382,20 @@ def _moored_tables(motion) -> tuple:
             np.ascontiguousarray(motion._heading_mat(), dtype=float))
 
 
+def _halves(gpool, calls):
+    """Run ``calls`` (tuples: kernel, arguments...): the last on this thread, the others on
+    ``gpool`` (None: all here, in order). The kernels release the GIL."""
+    if gpool is None or len(calls) < 2:
+        for fn, *a in calls:
+            fn(*a)
+        return
+    futs = [gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+    fn, *a = calls[-1]
+    fn(*a)
+    for f in futs:
+        f.result()
+
+
 class _NodeBuffers:
     """The general path's node arrays, grown to the largest chunk seen and reused."""
 
@@ -576,6 +590,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if proc.quantum > 0:
             st.remainder = proc.quantum * run_rng(scenario.seed, run, STREAMS[names[2]]).random(3)
         states.append((proc, st, rng_gm, rng_rw, st.gm.copy(), st.remainder.copy()))
+    n_threads = default_threads() if threads is None else int(threads)
     # the general path works in smaller chunks (its node arrays are 3-4 times the samples)
     if general:
         chunk = min(chunk, 1 << 16)
@@ -595,7 +610,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         integ = np.empty((chunk, 4, 3))
         scratch = np.empty((chunk, 2, 3, 3))
         bufs = _NodeBuffers()                    # reused chunk after chunk (fresh arrays cost page faults)
-        e_mat_buf = np.empty((chunk, 3, 3))
+        gpool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
+        e_mat_buf = np.empty((chunk, 3, 3))      # the base attitude at the sample ends
         if base is None:
             static_vec = np.ascontiguousarray(vecs_b[None])
             static_mat = np.ascontiguousarray(mat_nb)
@@ -623,7 +639,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     pbuf = [np.zeros((min(chunk, n), 3)) if p.active else None for p, *_ in states]
     # the side work (processes, encoder, time stamps) draws from its own streams, so running it
     # on a second thread beside the main kernel cannot change a number: threads=1 gives the same data
-    n_threads = default_threads() if threads is None else int(threads)
     busy = any(p.active for p, *_ in states) or encoder is not None or tstate is not None
     pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
     axes = np.ascontiguousarray(timeline.axis_b)
@@ -652,27 +667,36 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             nodes_t, nodes_w, nodes_seg, nodes_ph, arrs_all, vec_all = bufs.get(cap)
             nn = nodes_kernel(k0, m, dt, timeline.t0, timeline.duration, kinds, prof_idx, ph_start, ph_n, ph_t,
                               GL_X, GL_W, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, seg_state)
+            # samples (nodes) are independent in the next three kernels: two halves on two threads
+            halves = [(0, m)] if gpool is None else [(0, m // 2), (m // 2, m)]
             if base is not None:
                 if phasors is not None:
                     arrs = tuple(a[:nn] for a in arrs_all)
                     e_mat = e_mat_buf[:m]
                     ph_ = phasors
-                    moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt,
-                                        ph_.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK),
-                                        ph_.steps, ph_.offsets, ph_.amp, ph_.omega, ph_.phase, ph_.start, ph_.mean,
-                                        ph_.hm, *arrs, e_mat, scratch_ch[:m])
+                    anchors = ph_.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK)
+                    _halves(gpool, [
+                        (moored_nodes_kernel, k0 + a, b - a, node_ptr[a:], nodes_t, dt,
+                         anchors[(k0 + a) // PHASOR_BLOCK - k0 // PHASOR_BLOCK:], ph_.steps, ph_.offsets, ph_.amp,
+                         ph_.omega, ph_.phase, ph_.start, ph_.mean, ph_.hm, *arrs, e_mat[a:], scratch_ch[a:b])
+                        for a, b in halves if b > a])
                 else:
                     t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
                     arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
                     e_mat = np.ascontiguousarray(arrs[0][nn:])
                 vec = vec_all[:nn]
-                base_vectors_kernel(*(a[:nn] for a in arrs), lever, *geo, vec)
+                cut = [(node_ptr[a], node_ptr[b]) for a, b in halves]
+                _halves(gpool, [(base_vectors_kernel, *(x[a:b] for x in arrs), lever, *geo, vec[a:b])
+                                for a, b in cut if b > a])
             else:
-                vec, e_mat = static_vec, np.broadcast_to(static_mat, (m, 3, 3))
-            ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
-                         timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
-                         prof_idx, prof_dur, prof_angle, base is not None, vec, e_mat, integ[:m], q[sl], lab[sl],
-                         turn[sl], seg_labels, seg_turn, scratch[:m])
+                vec, e_mat = static_vec, e_mat_buf[:m]
+                e_mat[:] = static_mat                 # contiguous: one compiled version of the kernel
+            _halves(gpool, [
+                (ideal_kernel, k0 + a, b - a, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr[a:], seg_first[a:],
+                 timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
+                 prof_idx, prof_dur, prof_angle, base is not None, vec, e_mat[a:], integ[a:b], q[sl][a:b],
+                 lab[sl][a:b], turn[sl][a:b], seg_labels, seg_turn, scratch[a:b])
+                for a, b in halves if b > a])
             errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
                           am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
         else:
@@ -692,6 +716,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if progress is not None:
             progress(k0 + m, n)
     pool.shutdown()
+    if general and gpool is not None:
+        gpool.shutdown()
     meta = {
         "site": {"lat": site.lat, "lon": site.lon, "alt": site.alt},
         "date": scenario.date.isoformat(),

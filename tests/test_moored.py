@@ -146,23 +146,17 @@ def test_one_fast_path_agrees_with_the_dense_kinematics():
 
 
 def test_moving_base_data_do_not_depend_on_chunk_or_threads():
-    """The parallel kernels compute every sample alone and the phasor anchors are carried
-    block by block from the start of the run: any chunking, one thread or two, the same bits."""
-    import numba
-
+    """The kernels compute every sample alone (two threads take half a chunk each) and the
+    phasor anchors are carried block by block from the start of the run: any chunking, one
+    thread or two, the same bits."""
     from rins_cal.simulate import simulate
 
     sc = load_scenario("jo2023").with_(rate_hz=50.0)
     e = sc.errors.draw(sc.seed, 1)
     e.accel_vrw, e.gyro_bi_sigma, e.gyro_bi_tau = 1e-4, 1e-8, 100.0
     mot = load_motion("sea-state-4")
-    a = simulate(sc, e, duration=120.0, base=mot)
-    old = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
-        b = simulate(sc, e, duration=120.0, base=mot, chunk=777, threads=1)
-    finally:
-        numba.set_num_threads(old)
+    a = simulate(sc, e, duration=120.0, base=mot, threads=2)
+    b = simulate(sc, e, duration=120.0, base=mot, chunk=777, threads=1)
     for k in ("dtheta", "dv", "q_ns", "label", "turn"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
 
