@@ -156,40 +156,6 @@ def _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_a
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _attitude(seg, ph, t, t0s, kinds, rates, axes, mat_bs0, ph_t, ph_c, prof_idx, prof_dur, prof_angle, mat_bs):
-    """mat_bs at time t into ``mat_bs``; returns the turn rate theta'."""
-    th, dth = _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle)
-    if kinds[seg] != 0:
-        _rot(axes[seg], th, mat_bs0[seg], mat_bs)
-    else:
-        for a in range(3):
-            for c in range(3):
-                mat_bs[a, c] = mat_bs0[seg, a, c]
-    return dth
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _rot(axis, ang, m0, out):
-    """out = R(axis, ang) @ m0 (Rodrigues)."""
-    c = math.cos(ang)
-    s = math.sin(ang)
-    ax = axis[0]
-    ay = axis[1]
-    az = axis[2]
-    k = 1.0 - c
-    r00 = c + ax * ax * k; r01 = ax * ay * k - az * s; r02 = ax * az * k + ay * s
-    r10 = ay * ax * k + az * s; r11 = c + ay * ay * k; r12 = ay * az * k - ax * s
-    r20 = az * ax * k - ay * s; r21 = az * ay * k + ax * s; r22 = c + az * az * k
-    for j in range(3):
-        a0 = m0[0, j]
-        a1 = m0[1, j]
-        a2 = m0[2, j]
-        out[0, j] = r00 * a0 + r01 * a1 + r02 * a2
-        out[1, j] = r10 * a0 + r11 * a1 + r12 * a2
-        out[2, j] = r20 * a0 + r21 * a1 + r22 * a2
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
 def _quat(m, q):
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd)."""
     tr = m[0, 0] + m[1, 1] + m[2, 2]
