@@ -18,6 +18,7 @@ chunks so a long run shows progress and keeps memory bounded.
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -32,12 +33,15 @@ from .sensors import SensorErrors, run_rng
 from .processes import ProcessState, TriadProcess, process_kernel, quantise
 from .thermal_paper import PaperThermal
 from .config import InputError
-from .kinematics import GL_W, GL_X, general_kernel, node_capacity, nodes_kernel
+from . import earth
+from .kinematics import (GL_W, GL_X, PHASOR_BLOCK, base_vectors_kernel, errors_kernel, ideal_kernel,
+                         moored_nodes_kernel, node_capacity, nodes_kernel)
+from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState
 from .turntable import Turntable, TurntableBase, encoder_kernel
 
-__all__ = ["ImuData", "simulate", "NOISE_STREAM", "STREAMS"]
+__all__ = ["ImuData", "simulate", "default_threads", "NOISE_STREAM", "STREAMS"]
 
 #: stream numbers of the white noise: gyro NOISE_STREAM, accelerometer NOISE_STREAM + 1
 NOISE_STREAM = 100
@@ -103,15 +107,17 @@ class ImuData:
 
 @numba.njit(cache=True, nogil=True)
 def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_b, gth, tau_state,
-                decay, tau_c, am, ba, raw_g, sg, raw_a, sa, dth_out, dv_out, q_out, lab_out, turn_out,
+                decay, tau_c, am, ba, rng_g, sg, rng_a, sa, dth_out, dv_out, q_out, lab_out, turn_out,
                 seg_labels, seg_turn, axes, seg_state):
     """Fill samples k0 .. k0+n-1.
 
     ``coef[seg, v]`` holds three vectors (constant, cos, sin parts) such that, in segment
     ``seg`` at turn angle theta, ``mat_sb(t) @ vec_b[v] = c0 + c1 cos(theta) + c2 sin(theta)``
     for the base-frame vectors v = (w_ie, f, B, unit gravity); ``gim[seg]`` is the gimbal
-    rate seen in s. The white noise is ``raw_g * sg`` and ``raw_a * sa`` (standard normal
-    draws; a density of 0 adds 0).
+    rate seen in s. The white noise is ``sg`` and ``sa`` times standard normal draws of the
+    generators ``rng_g``, ``rng_a`` (numba's draws are numpy's, bit for bit: three a sample in
+    axis order, the same numbers ``rng.standard_normal((m, 3))`` gives; a density of 0 draws
+    nothing and adds 0).
 
     A sample wholly inside a stop takes a fast path: everything but the thermal lag and
     the noise is constant through the stop, so the constant part of each sum is formed
@@ -173,8 +179,8 @@ def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_
                 for c in range(3):
                     tmp[c] = i3[c]
             for c in range(3):
-                ng = raw_g[j, c] * sg if sg > 0.0 else 0.0
-                na = raw_a[j, c] * sa if sa > 0.0 else 0.0
+                ng = rng_g.standard_normal() * sg if sg > 0.0 else 0.0
+                na = rng_a.standard_normal() * sa if sa > 0.0 else 0.0
                 dth_out[j, c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
                 dv_out[j, c] = pre_dv[c] + na
             q_out[j, 0] = q_stop[0]
@@ -242,9 +248,9 @@ def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_
             dth_out[j, c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
                              + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
                              + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                             + (raw_g[j, c] * sg if sg > 0.0 else 0.0))
+                             + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
             dv_out[j, c] = (am[c, 0] * integ[1, 0] + am[c, 1] * integ[1, 1] + am[c, 2] * integ[1, 2]
-                            + ba[c] * dt + (raw_a[j, c] * sa if sa > 0.0 else 0.0))
+                            + ba[c] * dt + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
         # attitude at the end of the interval: q_ns = q_nb * q(a, theta) * q_bs0
         qb0 = q_seg[seg, 0]
         qb1 = q_seg[seg, 1]
@@ -313,6 +319,34 @@ class _SerialPool:
         pass
 
 
+def default_threads() -> int:
+    """Threads the simulator uses by default: 2 where the machine has them (the main kernel
+    and the side streams), else 1. The data do not depend on it."""
+    return 2 if (os.cpu_count() or 1) >= 2 else 1
+
+
+def _timing_chunk(tstate, k0, m, t_out, keep_out):
+    ts, kp = tstate.chunk(k0, m)
+    t_out[:] = ts
+    if kp is not None:
+        keep_out[:] = kp
+
+
+def _without_rows(a: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """``a`` without the rows ``drop`` (sorted indices), compacted in place: the kept rows
+    move down over the dropped ones run by run (``a[mask]`` costs several times more); the
+    result is a view of ``a``."""
+    if len(drop) == 0:
+        return a
+    dst = int(drop[0])
+    for i, d in enumerate(drop):
+        stop = int(drop[i + 1]) if i + 1 < len(drop) else a.shape[0]
+        run = stop - int(d) - 1
+        a[dst:dst + run] = a[d + 1:stop]
+        dst += run
+    return a[:dst]
+
+
 def _process_chunk(buf, proc, st, rng_gm, rng_rw):
     buf[:] = 0.0
     process_kernel(buf, rng_gm, proc.gm[0], proc.gm[1], proc.gm[2], rng_rw, proc.rrw[1], proc.rrw[2], st.gm, st.rrw)
@@ -332,9 +366,91 @@ def _phase_tables(timeline: Timeline):
             np.array([p.duration for p in profs]), np.array([p.angle for p in profs]))
 
 
+def _moored_tables(motion) -> tuple:
+    """The channels of a :class:`rins_cal.moored.MooredMotion` as the compiled evaluator wants
+    them: (amp, omega, phase) ``(6, K)`` in the order yaw, pitch, roll, sway, surge, heave, the
+    component counts, the mean attitude and the mean heading's rotation."""
+    names = ("yaw", "pitch", "roll", "sway", "surge", "heave")
+    k = max(1, max(len(motion.channels[c].amp) for c in names))
+    tabs = np.zeros((3, 6, k))
+    ncomp = np.zeros(6, dtype=np.int64)
+    for i, c in enumerate(names):
+        w = motion.channels[c]
+        ncomp[i] = len(w.amp)
+        tabs[0, i, :ncomp[i]], tabs[1, i, :ncomp[i]], tabs[2, i, :ncomp[i]] = w.amp, w.omega, w.phase
+    return (tabs[0].copy(), tabs[1].copy(), tabs[2].copy(), ncomp, np.ascontiguousarray(motion.mean, dtype=float),
+            np.ascontiguousarray(motion._heading_mat(), dtype=float))
+
+
+def _halves(gpool, calls):
+    """Run ``calls`` (tuples: kernel, arguments...): the last on this thread, the others on
+    ``gpool`` (None: all here, in order). The kernels release the GIL."""
+    if gpool is None or len(calls) < 2:
+        for fn, *a in calls:
+            fn(*a)
+        return
+    futs = [gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+    fn, *a = calls[-1]
+    fn(*a)
+    for f in futs:
+        f.result()
+
+
+class _NodeBuffers:
+    """The general path's node arrays, grown to the largest chunk seen and reused."""
+
+    def __init__(self):
+        self.cap = -1
+
+    def get(self, cap: int):
+        if cap > self.cap:
+            self.cap = cap
+            self.arrays = (np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                           tuple(np.empty(sh) for sh in ((cap, 3, 3),) + ((cap, 3),) * 5), np.empty((cap, 4, 3)))
+        return self.arrays
+
+
+class _MooredPhasors:
+    """The phasor tables of :func:`rins_cal.kinematics.moored_nodes_kernel` for one run: every
+    component of every channel as (amplitude, omega, channel), ``exp(i omega j dt)`` for
+    ``j = 0 .. PHASOR_BLOCK``, the node offsets, and the block anchors, made on demand in
+    block order from the start of the run (so the same for any chunking) and kept at unit
+    modulus."""
+
+    def __init__(self, motion, dt):
+        amp, omega, phase, ncomp, self.mean, self.hm = _moored_tables(motion)
+        sel = [(c, i) for c in range(6) for i in range(ncomp[c])]
+        self.amp = np.array([amp[c, i] for c, i in sel])
+        self.omega = np.array([omega[c, i] for c, i in sel])
+        self.phase = np.array([phase[c, i] for c, i in sel])
+        self.start = np.concatenate([[0], np.cumsum(ncomp)]).astype(np.int64)
+        self.dt = dt
+        j = np.arange(PHASOR_BLOCK + 1)[:, None] * dt
+        self.steps = np.ascontiguousarray(np.stack([np.cos(self.omega * j), np.sin(self.omega * j)], -1))
+        off = (1.0 + GL_X)[:, None] * (0.5 * dt)
+        self.offsets = np.ascontiguousarray(np.stack([np.cos(self.omega * off), np.sin(self.omega * off)], -1))
+        self.anchors = [np.stack([np.cos(self.phase), np.sin(self.phase)], -1)]
+
+    def anchors_for(self, b0, b1):
+        """Anchors of blocks b0 .. b1 (b0 never decreasing), ``(b1 - b0 + 1, n_components, 2)``."""
+        st = self.steps[PHASOR_BLOCK]
+        first = getattr(self, "first", 0)
+        while first + len(self.anchors) <= b1:
+            a = self.anchors[-1]
+            nxt = np.stack([a[:, 0] * st[:, 0] - a[:, 1] * st[:, 1], a[:, 0] * st[:, 1] + a[:, 1] * st[:, 0]], -1)
+            self.anchors.append(nxt / np.hypot(nxt[:, 0], nxt[:, 1])[:, None])
+        out = np.ascontiguousarray(np.stack(self.anchors[b0 - first:b1 - first + 1]))
+        drop = b0 - first                       # blocks before b0 are done: keep memory bounded
+        if drop > 0:
+            del self.anchors[:drop]
+            self.first = b0
+        return out
+
+
 def _base_arrays(base, t, lever):
-    """Base state at times ``t`` as the general kernel wants it (contiguous arrays); the
-    angular acceleration by 4th-order central differences if the motion does not give it."""
+    """Base state at times ``t`` as the kernels want it (contiguous arrays), through the
+    motion's ``state``; the angular acceleration by 4th-order central differences if the
+    motion does not give it."""
     st = base.state(t)
     dw = getattr(st, "dw_nb_b", None)
     if dw is None:
@@ -353,7 +469,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
              duration: float | None = None, timeline: Timeline | None = None,
              field_n: np.ndarray | None = None, chunk: int = 1 << 20, progress=None,
              base: BaseMotion | None = None, turntable: Turntable | None = None,
-             timing: Timing | None = None) -> ImuData:
+             timing: Timing | None = None, threads: int | None = None) -> ImuData:
     """Simulate the IMU of ``scenario`` with the error realisation ``errors``.
 
     ``errors`` defaults to a draw of the scenario's error table for ``run``; every random
@@ -369,6 +485,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     replaces ``scenario.mat_nb``) and ``timing`` (:class:`rins_cal.timing.Timing`: time
     stamps with jitter, dropped samples). A static base with constant-rate turns takes the
     closed-form path; anything else the quadrature path of :mod:`rins_cal.kinematics`.
+
+    ``threads`` (default :func:`default_threads`): the random streams of the processes, the
+    encoder and the time stamps are drawn on a second thread beside the main kernel; every
+    stream is drawn in order by one thread, so the data are bit-identical for any value.
     """
     if errors is None:
         errors = scenario.errors.draw(scenario.seed, run)
@@ -401,6 +521,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                              fix=f"give a jitter below {dt:g} s, or a lower sample rate") from None
     site = scenario.site
     mat_nb = np.asarray(scenario.mat_nb, dtype=float)
+    if isinstance(base, MooredMotion):
+        base = base.with_mean(scenario.mat_nb)          # about the scenario's heading unless it has its own
     if isinstance(base, StaticBase):
         mat_nb, base = np.asarray(base.mat_nb, dtype=float), None
     elif isinstance(base, TurntableBase) and base.still:
@@ -468,6 +590,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if proc.quantum > 0:
             st.remainder = proc.quantum * run_rng(scenario.seed, run, STREAMS[names[2]]).random(3)
         states.append((proc, st, rng_gm, rng_rw, st.gm.copy(), st.remainder.copy()))
+    n_threads = default_threads() if threads is None else int(threads)
     # the general path works in smaller chunks (its node arrays are 3-4 times the samples)
     if general:
         chunk = min(chunk, 1 << 16)
@@ -481,15 +604,25 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         coil = (np.ascontiguousarray(field_b, dtype=float) if field_b is not None
                 else np.zeros((len(timeline), 3)))
         kinds = timeline.kind.astype(np.int8)
-        g = site.g
-        g_grad = g / site.radius * np.array([-1.0, -1.0, 2.0])
-        u_n = np.ascontiguousarray(g_n / np.linalg.norm(g_n))
         mat_bs0_all = np.ascontiguousarray(timeline.mat_bs0, dtype=float)
         seg_first = np.empty(chunk, dtype=np.int64)
         node_ptr = np.empty(chunk + 1, dtype=np.int64)
+        integ = np.empty((chunk, 4, 3))
+        scratch = np.empty((chunk, 2, 3, 3))
+        bufs = _NodeBuffers()                    # reused chunk after chunk (fresh arrays cost page faults)
+        gpool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
+        e_mat_buf = np.empty((chunk, 3, 3))      # the base attitude at the sample ends
         if base is None:
-            static = (mat_nb[None].copy(), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)),
-                      np.zeros((1, 3)))
+            static_vec = np.ascontiguousarray(vecs_b[None])
+            static_mat = np.ascontiguousarray(mat_nb)
+        else:
+            # the truth's frame: the local level at the IMU centre (rins_cal.kinematics.base_vectors_kernel)
+            m0, n0 = (float(x) for x in earth.principal_radii(site.lat, site.alt))
+            geo = (site.lat, float(np.sin(site.lat)), float(np.cos(site.lat)), site.alt, m0,
+                   n0 * float(np.cos(site.lat)), np.ascontiguousarray(field_n, dtype=float))
+            phasors = _MooredPhasors(base, dt) if isinstance(base, MooredMotion) else None
+            if phasors is not None:
+                scratch_ch = np.empty((chunk, 6 + len(phasors.amp), 3))
     encoder = None
     if turntable is not None and turntable.encoder:
         encoder = np.empty((n, 2))
@@ -504,11 +637,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         t_stamp = np.empty(n)
         keep = np.ones(n, dtype=bool)
     pbuf = [np.zeros((min(chunk, n), 3)) if p.active else None for p, *_ in states]
-    pool = _SerialPool() if not (any(p.active for p, *_ in states) or encoder is not None) else \
-        ThreadPoolExecutor(max_workers=1)
-    # raw standard normal draws, reused chunk after chunk (the kernel scales them)
-    raw_g = np.zeros((min(chunk, n), 3))
-    raw_a = np.zeros((min(chunk, n), 3))
+    # the side work (processes, encoder, time stamps) draws from its own streams, so running it
+    # on a second thread beside the main kernel cannot change a number: threads=1 gives the same data
+    busy = any(p.active for p, *_ in states) or encoder is not None or tstate is not None
+    pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
     axes = np.ascontiguousarray(timeline.axis_b)
     # the paper's thermal reading (rins_cal.thermal_paper): a per-sample term added outside the kernel
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \
@@ -516,10 +648,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     g_th = np.zeros((3, 3)) if paper is not None else errors.thermal
     for k0 in range(0, n, chunk):
         m = min(chunk, n - k0)
-        if sg > 0:
-            rng_g.standard_normal(out=raw_g[:m])
-        if sa > 0:
-            rng_a.standard_normal(out=raw_a[:m])
         sl = slice(k0, k0 + m)
         # the processes and the encoder draw from their own streams: on a second thread,
         # beside the main kernel (all kernels release the GIL)
@@ -532,33 +660,49 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 timeline.rate, enc_off, turntable.encoder_noise, rng_enc,
                 2 * math.pi / max(turntable.encoder_counts, 1) if turntable.encoder_counts else 0.0,
                 turntable.encoder_counts, encoder[sl], enc_state))
+        if tstate is not None:
+            side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
         if general:
             cap = node_capacity(m, k0 * dt, (k0 + m) * dt, boundaries)
-            nodes_t = np.empty(cap)
-            nodes_w = np.empty(cap)
-            nodes_seg = np.empty(cap, dtype=np.int64)
-            nodes_ph = np.empty(cap, dtype=np.int64)
+            nodes_t, nodes_w, nodes_seg, nodes_ph, arrs_all, vec_all = bufs.get(cap)
             nn = nodes_kernel(k0, m, dt, timeline.t0, timeline.duration, kinds, prof_idx, ph_start, ph_n, ph_t,
                               GL_X, GL_W, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, seg_state)
+            # samples (nodes) are independent in the next three kernels: two halves on two threads
+            halves = [(0, m)] if gpool is None else [(0, m // 2), (m // 2, m)]
             if base is not None:
-                t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
-                arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
-                b_node = tuple(a[:nn] for a in arrs)
-                e_mat = np.ascontiguousarray(arrs[0][nn:])
+                if phasors is not None:
+                    arrs = tuple(a[:nn] for a in arrs_all)
+                    e_mat = e_mat_buf[:m]
+                    ph_ = phasors
+                    anchors = ph_.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK)
+                    _halves(gpool, [
+                        (moored_nodes_kernel, k0 + a, b - a, node_ptr[a:], nodes_t, dt,
+                         anchors[(k0 + a) // PHASOR_BLOCK - k0 // PHASOR_BLOCK:], ph_.steps, ph_.offsets, ph_.amp,
+                         ph_.omega, ph_.phase, ph_.start, ph_.mean, ph_.hm, *arrs, e_mat[a:], scratch_ch[a:b])
+                        for a, b in halves if b > a])
+                else:
+                    t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
+                    arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
+                    e_mat = np.ascontiguousarray(arrs[0][nn:])
+                vec = vec_all[:nn]
+                cut = [(node_ptr[a], node_ptr[b]) for a, b in halves]
+                _halves(gpool, [(base_vectors_kernel, *(x[a:b] for x in arrs), lever, *geo, vec[a:b])
+                                for a, b in cut if b > a])
             else:
-                b_node = static
-                e_mat = static[0]
-            general_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first,
-                           timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
-                           prof_idx, prof_dur, prof_angle, base is not None, *b_node, e_mat, lever,
-                           site.w_ie_n, g_n, g_grad, field_n, u_n,
-                           gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
-                           am, errors.accel_bias, raw_g[:m], sg, raw_a[:m], sa, dth[sl], dvo[sl], q[sl], lab[sl],
-                           turn[sl], seg_labels, seg_turn)
+                vec, e_mat = static_vec, e_mat_buf[:m]
+                e_mat[:] = static_mat                 # contiguous: one compiled version of the kernel
+            _halves(gpool, [
+                (ideal_kernel, k0 + a, b - a, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr[a:], seg_first[a:],
+                 timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
+                 prof_idx, prof_dur, prof_angle, base is not None, vec, e_mat[a:], integ[a:b], q[sl][a:b],
+                 lab[sl][a:b], turn[sl][a:b], seg_labels, seg_turn, scratch[a:b])
+                for a, b in halves if b > a])
+            errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
+                          am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
         else:
             _sim_kernel(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb,
                         gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
-                        am, errors.accel_bias, raw_g[:m], sg, raw_a[:m], sa, dth[sl], dvo[sl],
+                        am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl],
                         q[sl], lab[sl], turn[sl], seg_labels, seg_turn, axes, seg_state)
         if paper is not None:
             dth[sl] += paper.increments(q[sl])
@@ -569,14 +713,11 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 out += buf[:m]
             if proc.quantum > 0:
                 quantise(out, proc.quantum, st.remainder)
-        if tstate is not None:
-            ts, kp = tstate.chunk(k0, m)
-            t_stamp[sl] = ts
-            if kp is not None:
-                keep[sl] = kp
         if progress is not None:
             progress(k0 + m, n)
     pool.shutdown()
+    if general and gpool is not None:
+        gpool.shutdown()
     meta = {
         "site": {"lat": site.lat, "lon": site.lon, "alt": site.alt},
         "date": scenario.date.isoformat(),
@@ -620,6 +761,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if timeline.gimbal0 is not None:
             meta["segments"]["gimbal0"] = timeline.gimbal0.tolist()
             meta["segments"]["gimbal_axis"] = timeline.gimbal_axis.tolist()
+    if isinstance(base, MooredMotion):
+        meta["motion"] = base.to_dict()                 # what the navigator reads (rins_cal.moored.motion_from_meta)
+        meta["truth"]["frame"] = "local level (ENU) at the IMU centre"
     if base is not None:
         meta["base"] = base.to_dict() if hasattr(base, "to_dict") else {"kind": type(base).__name__,
                                                                         "lever_b": lever.tolist()}
@@ -628,9 +772,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         meta["timing"] = {**timing.to_dict(), "n_nominal": n, "n_dropped": tstate.n_dropped}
         t_out = t_stamp
         if tstate.n_dropped:
-            dth, dvo, q, lab, turn, t_out = (a[keep] for a in (dth, dvo, q, lab, turn, t_stamp))
+            drop = np.flatnonzero(~keep)
+            dth, dvo, q, lab, turn, t_out = (_without_rows(a, drop) for a in (dth, dvo, q, lab, turn, t_stamp))
             if encoder is not None:
-                encoder = encoder[keep]
+                encoder = _without_rows(encoder, drop)
     if encoder is not None:
         meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
     return ImuData(dth, dvo, q, lab, turn, scenario.rate_hz, meta, t_stamp=t_out, encoder=encoder)
