@@ -28,10 +28,14 @@ from .coarse import CoarseResult, coarse_align
 from .gimbal import gimbal_increments, rate_jumps, site_from_meta, timeline_from_meta
 from .kalman import KalmanCore, inverse_plus_identity
 from .model import STATE_NAMES, Discretiser, FilterModel, nav_matrix, systematic_index, zupt_matrix
-from .strapdown import correct_attitude, strapdown_block
+from .strapdown import correct_attitude, quat_to_dcm, strapdown_block
 from .sway import WaveModel, wave_model_from_motion, wave_transition
 
-__all__ = ["AlignmentResult", "align"]
+__all__ = ["AlignmentResult", "align", "EIG_EVERY"]
+
+#: updates between two full eigenvalue checks of the covariance (a Cholesky check runs at
+#: every update; the eigenvalues of a 30 x 30 matrix at every update cost 0.3 s an hour)
+EIG_EVERY = 60
 
 
 @dataclass
@@ -42,7 +46,9 @@ class AlignmentResult:
     ``q_ns`` (k, 4) the estimated IMU attitude, ``sigma`` (k, 12) the 1-sigma of each
     state (order :data:`alignment.model.STATE_NAMES`), ``gyro_bias`` and ``accel_bias``
     (k, 3) the bias estimates (IMU frame, SI), ``innovation`` (k, 3) the standardised
-    innovations, ``min_eig`` (k,) the smallest eigenvalue of the scaled covariance.
+    innovations, ``min_eig`` (k,) the smallest eigenvalue of the scaled covariance, computed
+    every :data:`EIG_EVERY` updates, at the last and at any update whose covariance is not
+    positive definite (checked at every update by its Cholesky factor), NaN in between.
     ``P`` (n, n) is the covariance at the end; ``snapshots`` maps a requested time to
     ``(index, P)``. ``sample_index`` (k,) is the IMU sample ending each update.
     ``gyro_matrix``, ``accel_matrix`` (3, 3) are the estimated M = K + A at the end (zero
@@ -201,6 +207,12 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         lever_s = np.einsum("kji,j->ki", timeline.mat_bs((np.array([0] + ends) + 1.0) * dt), wave.lever_b)
         lever_s[0] = timeline.mat_bs(0.0).T @ wave.lever_b
         wave_cache: dict = {}
+        phi_full = np.zeros((n_x + 6, n_x + 6))
+        qd_full = np.zeros((n_x + 6, n_x + 6))
+        h_sway = np.zeros((3, n_x + 6))
+        h_sway[:, 3:6] = np.eye(3)
+        h_sway[:, n_x + 3:n_x + 6] = np.eye(3)
+        c_ns = np.empty((3, 3))
     kf = KalmanCore(p0, scale, 3)
     m_g = np.zeros((3, 3))          # estimated K + A of the gyros and the accelerometers
     m_a = np.zeros((3, 3))
@@ -246,13 +258,14 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
             key = round(T, 9)
             if key not in wave_cache:
                 wave_cache[key] = wave_transition(wave, T)
-            phi_t, qd = _block_diag(phi_t, wave_cache[key][0]), _block_diag(qd, wave_cache[key][1])
-            v_l = _lever_velocity(q, w_base[j + 1] - bg, lever_s[j + 1], w_ie)
-            h = np.zeros((3, n_x + 6))
+            phi_full[:n_x, :n_x] = phi_t
+            phi_full[n_x:, n_x:] = wave_cache[key][0]
+            qd_full[:n_x, :n_x] = qd
+            qd_full[n_x:, n_x:] = wave_cache[key][1]
+            v_l = _lever_velocity(q, w_base[j + 1] - bg, lever_s[j + 1], w_ie, c_ns)
+            h = h_sway.copy()              # a new array: KalmanCore caches the scaled H by identity
             h[:, 0:3] = -skew(v_l)
-            h[:, 3:6] = np.eye(3)
-            h[:, n_x + 3:n_x + 6] = np.eye(3)
-            kf.predict(phi_t, qd)
+            kf.predict(phi_full, qd_full)
             inn = kf.update(v - v_l, h, r, zscale=model.zupt_sigma)
         else:
             kf.predict(phi_t, qd)
@@ -278,7 +291,8 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         out_bg[j] = bg
         out_ba[j] = ba
         out_y[j] = inn.std
-        out_eig[j] = kf.min_eigenvalue()
+        out_eig[j] = kf.min_eigenvalue() if (j % EIG_EVERY == 0 or j == k - 1 or not kf.positive_definite()) \
+            else np.nan
         while snap_t and t_end >= snap_t[0] - 0.5 * dt:
             snaps[snap_t.pop(0)] = (j, p[:n_x, :n_x].copy())
         if progress is not None and (j % 256 == 0 or j == k - 1):
@@ -297,11 +311,14 @@ def _block_diag(a, b):
     return out
 
 
-def _lever_velocity(q, w_base_s, lever_s, w_ie):
-    """mat_ns ((w_base_s - mat_sn w_ie) x l_s): the lever-arm velocity in n."""
-    c = quat_to_mat(q)
+def _lever_velocity(q, w_base_s, lever_s, w_ie, c=None):
+    """mat_ns ((w_base_s - mat_sn w_ie) x l_s): the lever-arm velocity in n (``c`` (3, 3)
+    a work array for mat_ns)."""
+    c = np.empty((3, 3)) if c is None else c
+    quat_to_dcm(q, c)
     w = w_base_s - c.T @ w_ie
-    return c @ np.cross(w, lever_s)
+    lx, ly, lz = lever_s
+    return c @ np.array([w[1] * lz - w[2] * ly, w[2] * lx - w[0] * lz, w[0] * ly - w[1] * lx])
 
 
 def _sway_prior(p0, scale, wave: WaveModel, n_x: int):

@@ -82,6 +82,28 @@ def _min_eigenvalue(p):
 
 
 @numba.njit(cache=True)
+def _cholesky_ok(p):
+    """True if the Cholesky factorisation of ``p`` succeeds (p positive definite): a
+    tenth of the cost of the eigenvalues of a 30 x 30 matrix."""
+    n = p.shape[0]
+    a = p.copy()
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            t = a[i, j]
+            for k in range(j):
+                t -= a[i, k] * a[j, k]
+            a[i, j] = t / d
+    return True
+
+
+@numba.njit(cache=True)
 def inverse_plus_identity(m):
     """(I + M)^-1 of a 3x3 M (the compensation of an estimated scale factor and misalignment)."""
     return np.linalg.inv(np.eye(3) + m)
@@ -164,6 +186,10 @@ class KalmanCore:
     def reset(self, n: int | None = None) -> None:
         """Zero the first ``n`` states (all by default): those fed back."""
         self._kf.x[:n] = 0.0
+
+    def positive_definite(self) -> bool:
+        """Whether the scaled covariance is positive definite (its Cholesky factor exists)."""
+        return bool(_cholesky_ok(self._kf.P))
 
     def min_eigenvalue(self) -> float:
         """Smallest eigenvalue of the scaled covariance (positive when P is PD)."""
