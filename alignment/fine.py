@@ -27,9 +27,9 @@ from .attitude import hpr_covariance, hpr_from_mat, phi_between
 from .coarse import CoarseResult, coarse_align
 from .gimbal import gimbal_increments, rate_jumps, site_from_meta, timeline_from_meta
 from .kalman import KalmanCore, inverse_plus_identity
-from .model import STATE_NAMES, Discretiser, FilterModel, nav_matrix, systematic_index, zupt_matrix
+from .model import STATE_NAMES, Discretiser, FilterModel, coupling, nav_matrix, systematic_index, zupt_matrix
 from .strapdown import correct_attitude, quat_to_dcm, strapdown_block
-from .sway import WaveModel, wave_model_from_motion, wave_transition
+from .sway import WaveModel, position_noise, wave_model_from_motion, wave_transition
 
 __all__ = ["AlignmentResult", "align", "EIG_EVERY"]
 
@@ -136,7 +136,8 @@ def _base_rates(data, timeline, idx):
 
 def align(data: ImuData, model: FilterModel, *, duration: float | None = None, block: float = 1.0,
           coarse_time: float | None = None, timeline: Timeline | None = None, site: Site | None = None,
-          snapshots=(), source=None, progress=None, motion=None, coarse_method: str = "auto") -> AlignmentResult:
+          snapshots=(), source=None, progress=None, motion=None, coarse_method: str = "auto",
+          measurement: str = "velocity", mooring_sigma: float = 0.01) -> AlignmentResult:
     """Coarse then fine alignment of the static or moored vehicle whose IMU data is ``data``.
 
     ``duration`` (s, default all the data) is the alignment time; ``block`` the filter
@@ -151,6 +152,13 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
     takes the lever-arm velocity and the wave velocity of the motion centre into its
     measurement model (:mod:`alignment.sway`). Without motion the static alignment is
     unchanged (coarse window 60 s).
+
+    ``measurement`` on a moored base: ``"velocity"`` (the mooring's zero mean velocity,
+    default) or ``"position"`` (the mooring point's position, 1-sigma ``mooring_sigma`` m:
+    the computed displacement ``Int v dt`` minus the computed lever-arm position
+    ``mat_ns l_s`` measures the position error, whose state ``dp' = dv`` is added, plus
+    the motion centre's wave displacement, the wave model's ``d`` states; see
+    :mod:`alignment.sway`).
     """
     meta = data.meta or {}
     timeline = timeline_from_meta(meta, source) if timeline is None else timeline
@@ -173,6 +181,16 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
 
         motion = motion_from_meta(meta, source)
     sway = motion is not None and not motion.is_static
+    if measurement not in ("velocity", "position"):
+        raise InputError(f"unknown measurement {measurement!r}", source=source, key="measurement",
+                         fix="use 'velocity' (mean velocity of the mooring) or 'position' (the mooring point)")
+    by_pos = measurement == "position"
+    if by_pos and not sway:
+        raise InputError("the mooring-position measurement needs a moored base's motion (lever arm, waves)",
+                         source=source, key="measurement", fix="give the motion, or use the velocity measurement")
+    if by_pos and not (mooring_sigma > 0 and math.isfinite(mooring_sigma)):
+        raise InputError(f"the mooring position's sigma must be positive, got {mooring_sigma!r}", source=source,
+                         key="mooring_sigma", fix="give it in metres, e.g. 0.01")
     if coarse_method == "auto":
         coarse_method = "inertial" if sway else "auto"
     if coarse_time is None:
@@ -199,6 +217,7 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
     if sway:
         wave = wave_model_from_motion(motion.with_mean(coarse.mat_nb))
         p0, scale = _sway_prior(p0, scale, wave, n_x)
+        n_f = n_x + 6 + (3 if by_pos else 0)          # error, wave and (position) dp states
         r = np.eye(3) * (model.zupt_sigma ** 2
                          + 2.5 * model.gyro_arw ** 2 / dt * float(wave.lever_b @ wave.lever_b))
         ends = [min(i0 + m, n) - 1 for i0 in range(0, n, m)]
@@ -207,12 +226,29 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         lever_s = np.einsum("kji,j->ki", timeline.mat_bs((np.array([0] + ends) + 1.0) * dt), wave.lever_b)
         lever_s[0] = timeline.mat_bs(0.0).T @ wave.lever_b
         wave_cache: dict = {}
-        phi_full = np.zeros((n_x + 6, n_x + 6))
-        qd_full = np.zeros((n_x + 6, n_x + 6))
-        h_sway = np.zeros((3, n_x + 6))
-        h_sway[:, 3:6] = np.eye(3)
-        h_sway[:, n_x + 3:n_x + 6] = np.eye(3)
+        phi_full = np.zeros((n_f, n_f))
+        qd_full = np.zeros((n_f, n_f))
+        h_sway = np.zeros((3, n_f))
         c_ns = np.empty((3, 3))
+        if by_pos:
+            dp = slice(n_x + 6, n_x + 9)
+            h_sway[:, n_x:n_x + 3] = np.eye(3)          # wave displacement d
+            h_sway[:, dp] = np.eye(3)
+            phi_full[dp, dp] = np.eye(3)
+            r = np.eye(3) * mooring_sigma ** 2
+            pos_cache: dict = {}
+        else:
+            h_sway[:, 3:6] = np.eye(3)
+            h_sway[:, n_x + 3:n_x + 6] = np.eye(3)
+    q = mat_to_quat(coarse.mat_ns0 if coarse.mat_ns0 is not None else coarse.mat_nb @ timeline.mat_bs(0.0))
+    v = np.zeros(3)
+    pos = np.zeros(3)
+    if sway:
+        v = _lever_velocity(q, w_base[0], lever_s[0], w_ie)
+        if by_pos:
+            quat_to_dcm(q, c_ns)
+            pos = c_ns @ lever_s[0]                  # computed lever-arm position at the start
+            p0, scale = _position_prior(p0, scale, pos, n_x)
     kf = KalmanCore(p0, scale, 3)
     m_g = np.zeros((3, 3))          # estimated K + A of the gyros and the accelerometers
     m_a = np.zeros((3, 3))
@@ -220,11 +256,6 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
     ma_inv = np.eye(3)
     gg = np.empty((2, 3, 3, 3))
     ga = np.empty((2, 3, 3, 3))
-
-    q = mat_to_quat(coarse.mat_ns0 if coarse.mat_ns0 is not None else coarse.mat_nb @ timeline.mat_bs(0.0))
-    v = np.zeros(3)
-    if sway:
-        v = _lever_velocity(q, w_base[0], lever_s[0], w_ie)
     prev = np.zeros(6)
     bg = np.zeros(3)
     ba = np.zeros(3)
@@ -252,21 +283,38 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         mj = min(m, n - i0)
         T = mj * dt
         strapdown_block(dtheta, dvel, jump, i0, mj, dt, q, v, prev, bg, ba, mg_inv, ma_inv, w_ie, g_n,
-                        1.0 / rn, 1.0 / re, math.tan(site.lat), s0, s1, gg, ga)
+                        1.0 / rn, 1.0 / re, math.tan(site.lat), s0, s1, gg, ga, pos)
         phi_t, qd = transition.block(model, T, s0, s1, gg[0], gg[1], ga[0], ga[1])
         if sway:
             key = round(T, 9)
             if key not in wave_cache:
                 wave_cache[key] = wave_transition(wave, T)
             phi_full[:n_x, :n_x] = phi_t
-            phi_full[n_x:, n_x:] = wave_cache[key][0]
+            phi_full[n_x:n_x + 6, n_x:n_x + 6] = wave_cache[key][0]
             qd_full[:n_x, :n_x] = qd
-            qd_full[n_x:, n_x:] = wave_cache[key][1]
-            v_l = _lever_velocity(q, w_base[j + 1] - bg, lever_s[j + 1], w_ie, c_ns)
+            qd_full[n_x:n_x + 6, n_x:n_x + 6] = wave_cache[key][1]
             h = h_sway.copy()              # a new array: KalmanCore caches the scaled H by identity
-            h[:, 0:3] = -skew(v_l)
-            kf.predict(phi_full, qd_full)
-            inn = kf.update(v - v_l, h, r, zscale=model.zupt_sigma)
+            if by_pos:
+                if key not in pos_cache:
+                    pos_cache[key] = position_noise(transition.a_nav, model.gyro_arw, model.accel_vrw, T)
+                e_at, g1, _, g2 = transition.canonical(T)
+                b0, b1 = coupling(model, s0, s1, gg[0], gg[1], ga[0], ga[1])
+                phi_full[dp, 0:6] = g1[3:6]
+                phi_full[dp, 6:n_x] = (g2 @ b0 / T + (b1 - b0 * (0.5 * T)))[3:6]
+                q9 = pos_cache[key]
+                qd_full[dp, dp] = q9[6:9, 6:9]
+                qd_full[dp, 0:6] = q9[6:9, 0:6]
+                qd_full[0:6, dp] = q9[0:6, 6:9]
+                quat_to_dcm(q, c_ns)
+                p_l = c_ns @ lever_s[j + 1]
+                h[:, 0:3] = -skew(p_l)
+                kf.predict(phi_full, qd_full)
+                inn = kf.update(pos - p_l, h, r, zscale=mooring_sigma)
+            else:
+                v_l = _lever_velocity(q, w_base[j + 1] - bg, lever_s[j + 1], w_ie, c_ns)
+                h[:, 0:3] = -skew(v_l)
+                kf.predict(phi_full, qd_full)
+                inn = kf.update(v - v_l, h, r, zscale=model.zupt_sigma)
         else:
             kf.predict(phi_t, qd)
             inn = kf.update(v, h, r, zscale=model.zupt_sigma)
@@ -319,6 +367,22 @@ def _lever_velocity(q, w_base_s, lever_s, w_ie, c=None):
     w = w_base_s - c.T @ w_ie
     lx, ly, lz = lever_s
     return c @ np.array([w[1] * lz - w[2] * ly, w[2] * lx - w[0] * lz, w[0] * ly - w[1] * lx])
+
+
+def _position_prior(p0, scale, p_l, n_x: int):
+    """The prior with the position error dp appended: the computed position starts at the
+    computed lever-arm position, so dp(0) = [p_L x] phi(0) - d_wave(0)."""
+    n = p0.shape[0]
+    p = np.zeros((n + 3, n + 3))
+    p[:n, :n] = p0
+    a = np.zeros((3, n))
+    a[:, 0:3] = skew(p_l)
+    a[:, n_x:n_x + 3] = -np.eye(3)
+    p[n:, :n] = a @ p0
+    p[:n, n:] = p[n:, :n].T
+    p[n:, n:] = a @ p0 @ a.T
+    sc = np.concatenate([scale, np.sqrt(np.maximum(np.diag(p[n:, n:]), 1e-12))])
+    return p, sc
 
 
 def _sway_prior(p0, scale, wave: WaveModel, n_x: int):

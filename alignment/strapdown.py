@@ -73,7 +73,7 @@ def quat_to_dcm(q, c):
 
 @numba.njit(cache=True)
 def strapdown_block(dtheta, dv, jump, i0, m, dt, q, v, prev, bg, ba, mg, ma, w_ie, g_n, inv_rn, inv_re, tan_lat,
-                    s0, s1, gg, ga):
+                    s0, s1, gg, ga, pos):
     """Integrate samples ``i0 .. i0+m-1`` in place on ``q`` (4,), ``v`` (3,) and
     ``prev`` (6,: previous compensated dtheta, dv). The increments are compensated as
     ``mg @ (dtheta - bg dt)`` and ``ma @ (dv - ba dt)`` (``mg``, ``ma`` = (I + M)^-1 of the
@@ -81,7 +81,9 @@ def strapdown_block(dtheta, dv, jump, i0, m, dt, q, v, prev, bg, ba, mg, ma, w_i
     ``gg[0, i, j] = sum C[:, i] dtheta_j``, ``gg[1, i, j]`` the same weighted by T - tau
     (``ga``: with dv_j), the couplings of the systematic states.
     ``jump[k]`` is 1 where the gimbal rate changes at or inside sample k: there the
-    two-sample corrections, which assume a smooth rate, are skipped."""
+    two-sample corrections, which assume a smooth rate, are skipped. ``pos`` (3,) accumulates
+    the computed displacement Int v dt (trapezoidal rule per sample, n frame, m): the
+    mooring-position measurement's computed position."""
     T = m * dt
     qa = np.empty(4)
     qb = np.empty(4)
@@ -146,9 +148,13 @@ def strapdown_block(dtheta, dv, jump, i0, m, dt, q, v, prev, bg, ba, mg, ma, w_i
         cor0 = o1 * v[2] - o2 * v[1]
         cor1 = o2 * v[0] - o0 * v[2]
         cor2 = o0 * v[1] - o1 * v[0]
+        vo0, vo1, vo2 = v[0], v[1], v[2]
         v[0] += d0 + (g_n[0] - cor0) * dt
         v[1] += d1 + (g_n[1] - cor1) * dt
         v[2] += d2 + (g_n[2] - cor2) * dt
+        pos[0] += 0.5 * (vo0 + v[0]) * dt
+        pos[1] += 0.5 * (vo1 + v[1]) * dt
+        pos[2] += 0.5 * (vo2 + v[2]) * dt
         # attitude
         _rv_quat(al0, al1, al2, qa)
         _qmul(q, qa, qt)

@@ -25,6 +25,24 @@ noise:
   initial wave velocity: the prior correlates them exactly.
 
 The measurement is then ``z = v_c - v_L,est = dv + v_wave - [v_L x] phi + noise``.
+
+**Mooring-position measurement** (``align(..., measurement="position")``), the
+alternative: the mooring point is where the motion centre swings about, so the IMU is at
+``d_wave + mat_ns l_s`` from it. The strapdown integrates its computed displacement
+``p_c = Int v_c dt`` from the computed lever-arm position at the start, and
+
+    z = p_c - mat_ns_c l_s = dp + d_wave - [p_L x] phi + noise,     dp' = dv,
+
+with the wave model's displacement states ``d`` (the same oscillators, whose ``d' = v``
+is the motion centre's kinematics, not an added noise) and three position-error states
+``dp``. Over a block of length T, with the navigation block's ``G1 = Int_0^T e^{A s} ds``
+and ``G2 = Int_0^T G1``: ``dp(T) = dp(0) + G1_v x_nav(0) + (G2 B_0 / T + B_1 - B_0 T / 2)_v p``
+(the rows of dv; the parameters' coupling to the same first order in |A| T as the
+velocity's, :mod:`alignment.model`), and the white-noise covariance of (phi, dv, dp) by a
+van Loan exponential of the nine-state system (:func:`position_noise`; a bias random
+walk's share of dp is left out). The computed lever-arm position carries no gyro noise,
+so R is the mooring point's own sigma. The prior correlates dp(0) with the wave
+displacement (-1) and with the attitude error through the lever arm.
 """
 from __future__ import annotations
 
@@ -34,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["WaveModel", "wave_model_from_motion", "wave_transition"]
+__all__ = ["WaveModel", "wave_model_from_motion", "wave_transition", "position_noise"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +98,23 @@ def wave_transition(model: WaveModel, T: float):
     phi = e[6:, 6:].T
     qd = phi @ e[:6, 6:]
     return phi, 0.5 * (qd + qd.T)
+
+
+def position_noise(a_nav: np.ndarray, gyro_arw: float, accel_vrw: float, T: float) -> np.ndarray:
+    """Qd (9, 9) of (phi, dv, dp) over ``T`` s from white gyro and accelerometer noise:
+    van Loan of ``[[A, 0], [E_v, 0]]`` (``dp' = dv``) with density diag(ARW^2, VRW^2, 0)."""
+    f = np.zeros((9, 9))
+    f[0:6, 0:6] = a_nav
+    f[6:9, 3:6] = np.eye(3)
+    q = np.diag([gyro_arw ** 2] * 3 + [accel_vrw ** 2] * 3 + [0.0] * 3)
+    m = np.zeros((18, 18))
+    m[:9, :9] = -f * T
+    m[:9, 9:] = q * T
+    m[9:, 9:] = f.T * T
+    e = expm(m)
+    phi = e[9:, 9:].T
+    qd = phi @ e[:9, 9:]
+    return 0.5 * (qd + qd.T)
 
 
 def wave_model_from_motion(motion, heading: float | None = None) -> WaveModel:

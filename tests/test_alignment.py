@@ -116,7 +116,7 @@ def _free_run(d, use_jumps=True):
     rn, re = principal_radii(site.lat, site.alt)
     gg, ga = np.empty((2, 3, 3, 3)), np.empty((2, 3, 3, 3))
     strapdown_block(d.dtheta, d.dv, jump, 0, d.n, d.dt, q, v, prev, np.zeros(3), np.zeros(3), np.eye(3),
-                    np.eye(3), site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), s0, s1, gg, ga)
+                    np.eye(3), site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), s0, s1, gg, ga, np.zeros(3))
     return phi_between(quat_to_mat(q), quat_to_mat(d.q_ns[-1])), v
 
 
@@ -331,6 +331,6 @@ def test_strapdown_compensates_scale_factor_and_misalignment(jo, field):
         q, v, prev = d.q_ns0.copy(), np.zeros(3), np.zeros(6)
         buf = [np.empty((3, 3)), np.empty((3, 3)), np.empty((2, 3, 3, 3)), np.empty((2, 3, 3, 3))]
         strapdown_block(d.dtheta, d.dv, jump, 0, d.n, d.dt, q, v, prev, np.zeros(3), np.zeros(3), mg, ma,
-                        site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), *buf)
+                        site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), *buf, np.zeros(3))
         out.append(np.abs(phi_between(quat_to_mat(q), quat_to_mat(d.q_ns[-1]))).max())
     assert out[0] < 1e-8 and out[1] > 3e-5

@@ -78,6 +78,10 @@ def test_cli_moored_simulate_align_navigate(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "coarse (inertial, 300 s)" in out
     assert cli_main(["navigate", str(ds), "--init", str(st), "--vertical", "reference"]) == 0
+    assert cli_main(["align", str(ds), "--duration", "400 s", "--measurement", "position", "--json"]) == 0
+    capsys.readouterr()
+    assert cli_main(["align", str(ds), "--measurement", "position", "--mooring-sigma", "0 m"]) == 2
+    assert "mooring-sigma" in capsys.readouterr().err
     bad = tmp_path / "bad.toml"
     bad.write_text("lever_arm = ['0 m', '2', '4 m']\n")
     assert cli_main(["simulate", "--hours", "0.1", "--motion", str(bad), "-o", str(tmp_path / "x.npz")]) == 2
@@ -120,3 +124,29 @@ def test_swaying_data_without_motion_is_refused():
     with pytest.raises(InputError, match="sways") as exc:
         align(d, FilterModel(gyro_bias=1e-8, accel_bias=1e-4, gyro_arw=1e-7, accel_vrw=1e-4))
     assert exc.value.key == "motion"
+
+
+def test_mooring_position_measurement_consistent():
+    """The mooring point's position as the measurement (lever-arm position from the
+    computed attitude, the wave displacement and the position error as states): over 6
+    runs of 10 min (5 deg at 8 s, rotating) the mean NEES of the attitude error is below
+    the 95 % bound of chi2 with 18 degrees of freedom / 6 (5.25; the lower bound, 1.37,
+    is not asked: the tilt sigma is conservative, docs/alignment-moored.md) and every
+    run's error within 3.5 sigma; the innovations stay below 1.5. Refused on a static
+    base."""
+    from rins_cal.config import InputError
+    sc = study_scenario("jo2023-16", rate_hz=10.0)
+    t = sc.errors
+    model = FilterModel(gyro_bias=t.gyro_bias, accel_bias=t.accel_bias, gyro_arw=t.gyro_arw, accel_vrw=t.accel_vrw)
+    nees = []
+    for run in range(6):
+        d = simulate_moving(sc, sway_motion(5.0, 8.0), run=10 + run, duration=600.0)
+        r = align(d, model, measurement="position")
+        e = r.phi_errors(d)[-1]
+        assert np.all(np.abs(e) < 3.5 * r.sigma[-1, :3])
+        assert np.all(np.sqrt((r.innovation[60:] ** 2).mean(0)) < 1.5)
+        nees.append(e @ np.linalg.solve(r.P[0:3, 0:3], e))
+    assert 0.3 < np.mean(nees) < 5.25
+    from rins_cal.simulate import simulate
+    with pytest.raises(InputError, match="moored"):
+        align(simulate(sc, run=0, duration=200.0), model, measurement="position")

@@ -37,6 +37,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "moored base or when the base rate shows sway; default)")
     p.add_argument("--motion", help="the base motion (moored ship: TOML file or preset) for the lever arm and the "
                                     "wave model of the fine filter; default the motion in the dataset's metadata")
+    p.add_argument("--measurement", choices=("velocity", "position"), default="velocity",
+                   help="on a moored base: the mooring's zero mean velocity ('velocity', default) or the mooring "
+                        "point's position ('position'), each with the lever arm and the wave motion as states")
+    p.add_argument("--mooring-sigma", default="0.01 m",
+                   help="1-sigma of the mooring point's position for --measurement position (default '0.01 m')")
     p.add_argument("--scenario", default="jo2023",
                    help="scenario whose [errors] table gives the filter's priors and noise densities; terms that "
                         "are not states are folded into those that absorb them (default jo2023; the dataset's "
@@ -88,6 +93,12 @@ def run(args) -> int:
         raise InputError(f"--zupt-sigma {args.zupt_sigma!r} is not a number of m/s", key="--zupt-sigma") from None
     if not zupt > 0:
         raise InputError("--zupt-sigma must be positive", key="--zupt-sigma")
+    try:
+        mooring_sigma = units.parse_quantity(args.mooring_sigma, "length")
+    except ValueError as exc:
+        raise InputError(str(exc), key="--mooring-sigma", fix="give a length with a unit, e.g. '0.01 m'") from None
+    if not mooring_sigma > 0:
+        raise InputError("--mooring-sigma must be positive", key="--mooring-sigma", fix="e.g. '0.01 m'")
     out = None
     if args.output:
         out = check_output(args.output, args.force)
@@ -119,7 +130,8 @@ def run(args) -> int:
     systematic = args.model == "systematic" or (args.model == "auto" and turning and has_sys)
     model = FilterModel.from_table(table, systematic=systematic, fold=True, zupt_sigma=zupt, **over)
     res = align(data, model, duration=duration, block=block, coarse_time=coarse, source=args.dataset,
-                motion=motion, coarse_method=args.coarse_method,
+                motion=motion, coarse_method=args.coarse_method, measurement=args.measurement,
+                mooring_sigma=mooring_sigma,
                 progress=Progress("align", enabled=None if not args.json else False))
     hpr = res.hpr
     cov = res.hpr_cov
