@@ -78,7 +78,7 @@ def c_reference(data, repeat):
     def kernel():
         st = st0.copy()
         nv._nav_kernel(dth, dv, n, h, st, init.lat, init.alt, irm0, lat_off, lon_off, sc_n, sc_e, big, 0, 0,
-                       *outs, 0.0)
+                       *outs, 0.0, 0, np.zeros((1, 4)), 1)
         return st
 
     kernel()

@@ -268,6 +268,40 @@ class MooredMotion:
         acc = acc + np.einsum("nij,nj->ni", mat_nb, np.cross(wd, lev) + np.cross(w, wl))
         return {"mat_nb": mat_nb, "w_nb_b": w, "dw_nb_b": wd, "pos_n": pos, "vel_n": vel, "acc_n": acc}
 
+    def imu_position(self, t):
+        """The IMU point's displacement from the mooring point and its velocity, (n, 3)
+        each, n frame: the same as :meth:`imu_track`'s ``pos_n`` and ``vel_n`` (to
+        round-off) without the attitude matrices. The lever arm is turned vector by
+        vector, ``l -> Ry(roll) l -> Rx(pitch) . -> Rz(-yaw) . -> mat_nb0 .``, carrying
+        the derivative of each step (``d/dt R(a, theta) u = R u' + theta' a x (R u)``):
+        a few dozen operations on (n,) arrays, the navigator's reference track."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        yaw, pitch, roll = (self.channels[c](t, 1) for c in ("yaw", "pitch", "roll"))
+        lx, ly, lz = (np.full(t.shape, float(x)) for x in self.lever_b)
+        dx = np.zeros(t.shape)
+        dy = np.zeros(t.shape)
+        dz = np.zeros(t.shape)
+        # Ry(roll): x' = c x + s z, z' = -s x + c z; derivative + roll' e2 x u
+        c, s = np.cos(roll[0]), np.sin(roll[0])
+        x1, z1 = c * lx + s * lz, -s * lx + c * lz
+        dx1, dz1 = c * dx + s * dz + roll[1] * z1, -s * dx + c * dz - roll[1] * x1
+        y1, dy1 = ly, dy
+        # Rx(pitch): y' = c y - s z, z' = s y + c z; + pitch' e1 x u = (0, -z, y) pitch'
+        c, s = np.cos(pitch[0]), np.sin(pitch[0])
+        y2, z2 = c * y1 - s * z1, s * y1 + c * z1
+        dy2, dz2 = c * dy1 - s * dz1 - pitch[1] * z2, s * dy1 + c * dz1 + pitch[1] * y2
+        x2, dx2 = x1, dx1
+        # Rz(-yaw): x' = c x + s y, y' = -s x + c y; + yaw' (-e3) x u = (y, -x, 0) yaw'
+        c, s = np.cos(yaw[0]), np.sin(yaw[0])
+        x3, y3 = c * x2 + s * y2, -s * x2 + c * y2
+        dx3, dy3 = c * dx2 + s * dy2 + yaw[1] * y3, -s * dx2 + c * dy2 - yaw[1] * x3
+        u = np.stack([x3, y3, z2], -1)
+        du = np.stack([dx3, dy3, dz2], -1)
+        m0 = self.mean
+        d = np.stack([self.channels[k](t, 1) for k in ("sway", "surge", "heave")], -1)     # (2, n, 3)
+        mh = self._heading_mat()
+        return d[0] @ mh.T + u @ m0.T, d[1] @ mh.T + du @ m0.T
+
     def horizontal_reach(self) -> float:
         """Largest horizontal distance of the IMU from the mooring point the motion can
         reach (a bound): surge and sway amplitudes plus the lever arm's length."""

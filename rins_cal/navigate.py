@@ -316,7 +316,7 @@ def _qexp_parts(a2):
 
 @numba.njit(cache=True)
 def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, sc_e, every, upd0, s0,
-                out_t, out_dlat, out_dlon, out_v, out_q, out_pe, t0, moving, ref):
+                out_t, out_dlat, out_dlon, out_v, out_q, out_pe, t0, moving, ref, rstride):
     """Navigate samples 0 .. n_smp-1 of ``dth``/``dv`` (updates of two samples; an odd
     last sample makes a one-sample update). ``st`` carries the state between calls;
     ``upd0`` and ``s0`` count the updates and samples done before this call.
@@ -330,7 +330,8 @@ def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, 
     longitude offsets from the site, height and vertical velocity at the end of sample
     j; the position error is taken against the true track; with ``moving`` = 2 the
     vertical channel follows the reference (height in the radii, v_U in the Coriolis
-    term) instead of being held."""
+    term) instead of being held. ``rstride`` = 2 (``moving`` = 1 only, with an even
+    ``n_smp``): ``ref`` holds the update ends alone, ``ref[i]`` at the end of sample 2 i + 1."""
     q0 = st[0]
     q1 = st[1]
     q2 = st[2]
@@ -517,7 +518,7 @@ def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, 
         en = (dlat + lat_off) * sc_n
         ee = (dlon + lon_off) * sc_e
         if moving > 0:
-            je = k - 1
+            je = (k - 1) // rstride
             en -= ref[je, 0] * sc_n
             ee -= ref[je, 1] * sc_e
         r2n = en * en + ee * ee
@@ -569,11 +570,86 @@ def _moving_reference(data: ImuData, site, vertical: str):
     return (2 if vertical == "reference" else 1), motion
 
 
-def _track(motion, site, t) -> np.ndarray:
-    from .earth import Site
-    from .moving_truth import reference_track
+_TRACK_CHANNELS = ("yaw", "pitch", "roll", "sway", "surge", "heave")
 
-    return np.ascontiguousarray(reference_track(motion, Site(*site), t))
+
+@numba.njit(cache=True)
+def _track_kernel(t_first, h, n, amp, omega, phase, ptr, lever, m0, mh, inv_m, inv_n_cos, alt, out):
+    """The reference track of :func:`_track` at ``t_first + j h``, j < n, compiled: each
+    sinusoid ``a sin(w t + p)`` is started exactly and then advanced by the rotation
+    ``(s, c) <- (s cw + c sw, c cw - s sw)`` (six flops a sample; over a chunk of 65 536
+    samples the recurrence drifts by 1e-14 relative), the lever arm turned as in
+    :meth:`rins_cal.moored.MooredMotion.imu_position`."""
+    nc = len(amp)
+    s = np.empty(nc)
+    c = np.empty(nc)
+    cw = np.empty(nc)
+    sw = np.empty(nc)
+    for k in range(nc):
+        arg = omega[k] * t_first + phase[k]
+        s[k] = math.sin(arg)
+        c[k] = math.cos(arg)
+        cw[k] = math.cos(omega[k] * h)
+        sw[k] = math.sin(omega[k] * h)
+    val = np.empty(6)
+    der = np.empty(6)
+    lx, ly, lz = lever[0], lever[1], lever[2]
+    for j in range(n):
+        for ch in range(6):
+            a = 0.0
+            b = 0.0
+            for k in range(ptr[ch], ptr[ch + 1]):
+                a += amp[k] * s[k]
+                b += amp[k] * omega[k] * c[k]
+            val[ch] = a
+            der[ch] = b
+        for k in range(nc):
+            sk = s[k]
+            s[k] = sk * cw[k] + c[k] * sw[k]
+            c[k] = c[k] * cw[k] - sk * sw[k]
+        # Ry(roll), Rx(pitch), Rz(-yaw) with their derivatives
+        cr, sr = math.cos(val[2]), math.sin(val[2])
+        x1 = cr * lx + sr * lz
+        z1 = -sr * lx + cr * lz
+        dx1 = der[2] * z1
+        dz1 = -der[2] * x1
+        cp, sp = math.cos(val[1]), math.sin(val[1])
+        y2 = cp * ly - sp * z1
+        z2 = sp * ly + cp * z1
+        dy2 = -sp * dz1 - der[1] * z2
+        dz2 = cp * dz1 + der[1] * y2
+        cy, sy = math.cos(val[0]), math.sin(val[0])
+        x3 = cy * x1 + sy * y2
+        y3 = -sy * x1 + cy * y2
+        dx3 = cy * dx1 + sy * dy2 + der[0] * y3
+        dy3 = -sy * dx1 + cy * dy2 - der[0] * x3
+        pe = mh[0, 0] * val[3] + mh[0, 1] * val[4] + mh[0, 2] * val[5] + m0[0, 0] * x3 + m0[0, 1] * y3 + m0[0, 2] * z2
+        pn = mh[1, 0] * val[3] + mh[1, 1] * val[4] + mh[1, 2] * val[5] + m0[1, 0] * x3 + m0[1, 1] * y3 + m0[1, 2] * z2
+        pu = mh[2, 0] * val[3] + mh[2, 1] * val[4] + mh[2, 2] * val[5] + m0[2, 0] * x3 + m0[2, 1] * y3 + m0[2, 2] * z2
+        vu = (mh[2, 0] * der[3] + mh[2, 1] * der[4] + mh[2, 2] * der[5] + m0[2, 0] * dx3 + m0[2, 1] * dy3
+              + m0[2, 2] * dz2)
+        out[j, 0] = pn * inv_m
+        out[j, 1] = pe * inv_n_cos
+        out[j, 2] = alt + pu
+        out[j, 3] = vu
+
+
+def _track(motion, site, t_first: float, h: float, n: int) -> np.ndarray:
+    """(n, 4): the IMU's true latitude and longitude offsets from the site (rad), height
+    (m) and vertical velocity (m/s) at times ``t_first + j h``: the displacement over the
+    radii at the mooring point (as :func:`rins_cal.moving_truth.reference_track`), that of
+    :meth:`rins_cal.moored.MooredMotion.imu_position` (``tests/test_moored.py``: equal to
+    1e-12 m), compiled."""
+    ch = [motion.channels[k] for k in _TRACK_CHANNELS]
+    ptr = np.concatenate([[0], np.cumsum([len(w.amp) for w in ch])]).astype(np.int64)
+    amp, om, ph = (np.ascontiguousarray(np.concatenate([getattr(w, a) for w in ch] + [np.zeros(0)]))
+                   for a in ("amp", "omega", "phase"))
+    m0, n0 = (float(x) for x in earth.principal_radii(site[0], site[2]))
+    out = np.empty((n, 4))
+    _track_kernel(float(t_first), float(h), int(n), amp, om, ph, ptr, np.ascontiguousarray(motion.lever_b, float),
+                  np.ascontiguousarray(motion.mean, float), np.ascontiguousarray(motion._heading_mat(), float),
+                  1.0 / m0, 1.0 / (n0 * math.cos(site[0])), float(site[2]), out)
+    return out
 
 
 def navigate(data: ImuData, init: NavState | None = None, *, output_step: float | None = None,
@@ -616,7 +692,7 @@ def navigate(data: ImuData, init: NavState | None = None, *, output_step: float 
     out_pe[0] = [lat_off * sc_n, lon_off * sc_e]
     ref_end = np.zeros(4)
     if mode:
-        ref_end = _track(motion, site, np.array([t0]))[0]
+        ref_end = _track(motion, site, t0, h, 1)[0]
         out_pe[0] -= [ref_end[0] * sc_n, ref_end[1] * sc_e]
     r20 = float(out_pe[0] @ out_pe[0])
     st = np.array([q0[0], q0[1], q0[2], q0[3], v0[0], v0[1], v0[0], v0[1], 0.0, 0.0, r20, 0.0, 1.0])
@@ -627,12 +703,13 @@ def navigate(data: ImuData, init: NavState | None = None, *, output_step: float 
     ref = np.zeros((1, 4))
     for c0, (dth_c, dv_c) in iter_chunks(data, k0, k0 + n, chunk):   # CRC-checked when memory-mapped
         m = len(dth_c)
+        rstride = 2 if mode == 1 and m % 2 == 0 else 1      # held: the track at the update ends only
         if mode:
-            ref = _track(motion, site, t0 + (c0 + np.arange(1, m + 1)) * h)
+            ref = _track(motion, site, t0 + (c0 + rstride) * h, rstride * h, m // rstride)
             ref_end = ref[-1]
         upd = _nav_kernel(dth_c, dv_c, m, h, st, init.lat, init.alt,
                           irm0, lat_off, lon_off, sc_n, sc_e, every, upd, c0, out_t, out_dlat, out_dlon, out_v, out_q,
-                          out_pe, t0, mode, ref)
+                          out_pe, t0, mode, ref, rstride)
         if progress is not None:
             progress(c0 + m, n)
     rows = int(st[_ROW])

@@ -167,3 +167,26 @@ def test_strapdown_moving_base_10h_stays_at_the_algorithm_floor():
     last = np.abs(r.pos_err[r.time >= 32400]).max()
     assert first < 10 * floor and last < 1.5 * first + 1e-5
     assert np.abs(r.att_err).max() < 1e-8          # 6e-9 rad: the coning truncation of the roll at 20 Hz
+
+
+def test_navigator_track_equals_the_truth_track():
+    """The navigator's compiled reference track (sinusoids by recurrence, the lever arm
+    turned elementwise) and the motion's elementwise position against the full
+    kinematics of rins_cal.moving_truth.reference_track, on the random sea state (192
+    sinusoids) over a chunk of 65 536 samples at 100 Hz."""
+    from rins_cal.moving_truth import reference_track
+    from rins_cal.navigate import _track
+    sc = load_scenario("jo2023")
+    site = sc.site
+    for mot in (load_motion("sea-state-4").with_mean(sc.mat_nb), _motion()):
+        t0, h, n = 1234.5, 0.01, 1 << 16
+        t = t0 + np.arange(n) * h
+        ref = reference_track(mot, site, t)
+        got = _track(mot, (site.lat, site.lon, site.alt), t0, h, n)
+        rm, rn = earth.principal_radii(site.lat, site.alt)
+        assert np.abs((got[:, 0] - ref[:, 0]) * rm).max() < 1e-11
+        assert np.abs((got[:, 1] - ref[:, 1]) * rn).max() < 1e-11
+        assert np.abs(got[:, 2:] - ref[:, 2:]).max() < 1e-11
+        p, v = mot.imu_position(t[:5000])
+        tr = mot.imu_track(t[:5000])
+        assert np.abs(p - tr["pos_n"]).max() < 1e-14 and np.abs(v - tr["vel_n"]).max() < 1e-14
