@@ -38,7 +38,7 @@ from .gimbal import site_from_meta, timeline_from_meta
 from .model import FilterModel
 from .study import study_scenario
 
-__all__ = ["sway_motion", "run_case", "main"]
+__all__ = ["sway_motion", "run_case", "linear_check_errors", "linear_agreement", "main"]
 
 AMPS = (0.0, 1.0, 5.0, 10.0)
 PERIODS = (5.0, 8.0, 15.0)
@@ -81,13 +81,61 @@ def run_case(scheme: str, amp: float, period: float, lat: float, run: int, *, ra
     r = align(d, _model(sc))
     e = r.phi_errors(d)
     idx = [int(np.searchsorted(r.time, t - 1e-6)) for t in TIMES if t <= duration]
-    return {"scheme": scheme, "amp": amp, "period": period, "lat": lat, "run": run,
+    rp = align(d, _model(sc), measurement="position")          # the same data, the mooring point's position
+    ep = rp.phi_errors(d)
+    pos = {"err": (ep[idx] / units.MIL).tolist(), "sigma": (rp.sigma[idx, :3] / units.MIL).tolist(),
+           "nees": float(ep[-1] @ np.linalg.solve(rp.P[0:3, 0:3], ep[-1])),
+           "innov_rms": np.sqrt((rp.innovation ** 2).mean(0)).tolist(), "P_phi": rp.P[0:3, 0:3].tolist()}
+    return {"pos": pos, "scheme": scheme, "amp": amp, "period": period, "lat": lat, "run": run,
             "time": r.time[idx].tolist(), "err": (e[idx] / units.MIL).tolist(),
             "sigma": (r.sigma[idx, :3] / units.MIL).tolist(),
             "t_all": r.time[::30].tolist(), "sigma_all": (r.sigma[::30, :3] / units.MIL).tolist(),
             "P_phi": r.P[0:3, 0:3].tolist(), "nees": float(e[-1] @ np.linalg.solve(r.P[0:3, 0:3], e[-1])),
             "innov_rms": np.sqrt((r.innovation ** 2).mean(0)).tolist(), "coarse": r.coarse.method,
             "arw_limit_1h": float(heading_noise_limit(sc.errors.gyro_arw, sc.site.lat, 3600.0) / units.MIL)}
+
+
+def linear_check_errors(seed: int = 5):
+    """Small errors of every constant kind (a navigation-grade IMU after calibration) for
+    the check of the moving-base linear model against the strapdown."""
+    from rins_cal.sensors import SensorErrors
+
+    rng = np.random.default_rng(seed)
+
+    def mis(sig):
+        m = rng.normal(0, sig, (3, 3))
+        return m - np.diag(np.diag(m))
+
+    dh, ug, ppm, asec = units.DEG_PER_H, units.UG, units.PPM, units.ARCSEC
+    return SensorErrors(gyro_bias=rng.normal(0, 0.005 * dh, 3), accel_bias=rng.normal(0, 20 * ug, 3),
+                        gyro_scale=rng.normal(0, 5 * ppm, 3), accel_scale=rng.normal(0, 20 * ppm, 3),
+                        gyro_misalign=mis(3 * asec), accel_misalign=mis(5 * asec),
+                        thermal=np.diag([0.002 * dh, 0.0, 0.0]), thermal_tau=3 * 3600.0,
+                        magnetic=np.eye(3) * 0.002 * dh / units.GAUSS, init_att=np.array([20e-6, -15e-6, 100e-6]))
+
+
+def linear_agreement(rate_hz: float = 20.0, duration: float = 3600.0, step: float = 0.05) -> dict:
+    """The moving-base linear model (:class:`rins_cal.linear.moving.MovingLinearEngine`)
+    against the nonlinear strapdown on the ``moored-5deg-8s`` preset with
+    :func:`linear_check_errors`: the two position histories and the largest differences
+    over the peak error (position; attitude per axis)."""
+    from rins_cal.linear.moving import MovingLinearEngine
+    from rins_cal.moored import load_motion
+    from rins_cal.navigate import navigate
+    from rins_cal.scenario import load_scenario
+
+    sc = load_scenario("jo2023").with_(rate_hz=rate_hz)
+    mot = load_motion("moored-5deg-8s")
+    e = linear_check_errors()
+    d = simulate_moving(sc, mot, e, duration=duration)
+    r = navigate(d, vertical="reference", output_step=1.0)
+    h = MovingLinearEngine(sc, mot, duration=duration, output_step=1.0, step=step).run(e)
+    lin = np.stack([h.north, h.east], 1)
+    peak = float(np.abs(r.pos_err).max())
+    return {"t": r.time.tolist(), "nl_pos": r.pos_err.tolist(), "lin_pos": lin.tolist(), "peak": peak,
+            "pos": float(np.abs(r.pos_err - lin).max() / peak),
+            "att": (np.abs(r.att_err - h.phi).max(axis=0) / np.abs(r.att_err).max(axis=0)).tolist(),
+            "rate": rate_hz, "hours": duration / 3600.0, "step": step}
 
 
 def coarse_cases(rate_hz: float = 10.0) -> list[dict]:
@@ -156,7 +204,7 @@ def _get(res, sch, amp, period, lat, run=0):
 
 
 def write_docs(out: Path, res: list[dict], coarse: list[dict], budget: dict, seconds: float, runs: int,
-               rate_hz: float) -> Path:
+               rate_hz: float, linear: dict | None = None) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -222,10 +270,35 @@ def write_docs(out: Path, res: list[dict], coarse: list[dict], budget: dict, sec
         for k, ax in zip((0, 2), axes):
             ax.loglog(t / 3600, msig[:, k], "-", color=col, label=f"filter sigma, {sch}")
             ax.loglog(t / 3600, rms[:, k], "o", color=col, label=f"MC RMS ({len(cs)} runs), {sch}")
+        if all("pos" in c for c in cs):
+            err = np.array([c["pos"]["err"] for c in cs])
+            sig = np.array([c["pos"]["sigma"] for c in cs])
+            rms_p, msig_p = np.sqrt((err ** 2).mean(0)), np.sqrt((sig ** 2).mean(0))
+            stats[sch + ", position"] = {
+                "runs": len(cs), "rms": rms_p[-1].tolist(), "sigma": msig_p[-1].tolist(),
+                "ratio": (rms_p[-1] / msig_p[-1]).tolist(), "nees": float(np.mean([c["pos"]["nees"] for c in cs])),
+                "innov": np.mean([c["pos"]["innov_rms"] for c in cs], axis=0).tolist()}
+            for k, ax in zip((0, 2), axes):
+                ax.loglog(t / 3600, msig_p[:, k], ":", color=col, label=f"filter sigma, {sch}, position")
+                ax.loglog(t / 3600, rms_p[:, k], "x", color=col, label=f"MC RMS, {sch}, position")
     for ax, name in zip(axes, ("tilt phi_E", "heading phi_U")):
-        _style(ax, "alignment time [h]", "[mil]", f"{name}: 5 deg, 8 s, 36.35 N", legend=7)
+        _style(ax, "alignment time [h]", "[mil]", f"{name}: 5 deg, 8 s, 36.35 N", legend=0)
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     _save(fig, fig_dir / "moored-mc")
     plt.close(fig)
+    if linear is not None:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+        t = np.array(linear["t"]) / 3600
+        for k, (name, col) in enumerate((("north", "C0"), ("east", "C1"))):
+            axes[0].plot(t, np.array(linear["nl_pos"])[:, k], "-", color=col, lw=2.5, alpha=0.5,
+                         label=f"{name}, strapdown")
+            axes[0].plot(t, np.array(linear["lin_pos"])[:, k], "--", color=col, lw=1, label=f"{name}, linear model")
+            axes[1].plot(t, (np.array(linear["nl_pos"])[:, k] - np.array(linear["lin_pos"])[:, k]), "-", color=col,
+                         label=f"{name}: strapdown - linear")
+        _style(axes[0], "time [h]", "position error [m]", "moored 5 deg, 8 s: the two engines", legend=8)
+        _style(axes[1], "time [h]", "difference [m]", f"difference (peak error {linear['peak']:.0f} m)", legend=8)
+        _save(fig, fig_dir / "moored-linear")
+        plt.close(fig)
 
     L = []
     w = L.append
@@ -286,6 +359,9 @@ def write_docs(out: Path, res: list[dict], coarse: list[dict], budget: dict, sec
           "separated from the velocity error by its spectrum (seconds against the Schuler and Earth periods).\n")
     w("## 3. Consistency: Monte Carlo\n")
     w("![mc](figures/moored-mc.png)\n")
+    w("Each run is aligned twice on the same data: with the mooring's mean-velocity measurement (rows `jo2023-16`, "
+      "`none`) and with the mooring point's position (rows `..., position`: `align(..., measurement=\"position\")`, "
+      "1-sigma 0.01 m, the wave displacement and a position-error state; `alignment.sway`).\n")
     w("| scheme | runs | MC RMS E / N / U [mil] | filter sigma E / N / U [mil] | RMS / sigma | mean NEES (3 expected) "
       "| innovation RMS E / N / U |")
     w("|---|---|---|---|---|---|---|")
@@ -299,7 +375,22 @@ def write_docs(out: Path, res: list[dict], coarse: list[dict], budget: dict, sec
       "innovation RMS is below 1 because the zero-velocity measurement sigma (1e-5 m/s, a floor for a perfectly "
       "still simulation) is larger than the residual; it is the same in the static filter.\n")
     w("The heading sigma matches the spread within the sampling error; the tilt sigma under sway is conservative (the wave states take part of the horizontal-velocity information that levels the IMU in the static filter; the tilt sigma is 2.5 times the static rotating one, still 10 times below the accelerometer-bias limit of a non-rotating alignment and immaterial in the budget row). Without rotation the heading RMS exceeds the sigma, as in the static filter of `docs/alignment.md` (1.10 there over 100 runs); 12 runs do not separate the two.\n")
-    w("## 4. The budget's initial-attitude row after a moored alignment\n")
+    w("With the position measurement the innovation RMS is below 1 for the same reason: the mooring point's "
+      "0.01 m sigma is larger than what is left of the wave model's residual in a simulation whose mooring point is "
+      "exact; the filter's sigma is then on the safe side.\n")
+    if linear is not None:
+        w("## 4. The linear error model on the moving base against the strapdown\n")
+        w("![linear](figures/moored-linear.png)\n")
+        w(f"`rins_cal.linear.moving.MovingLinearEngine` (the phi-angle model with the time-varying specific force, "
+          f"rate, velocity and latitude of the moving IMU, RK4 step {linear['step']:g} s) against "
+          f"`rins_cal.navigate.navigate` (vertical reference) on the same data: the `moored-5deg-8s` preset, "
+          f"{linear['rate']:g} Hz, {linear['hours']:g} h, the 16-position gimbal turning, small errors of every constant "
+          "kind (`alignment.moored_study.linear_check_errors`: biases, scale factors, misalignments, thermal, "
+          "magnetic, initial attitude). Largest difference over the peak: position "
+          f"{linear['pos']:.1e} (peak {linear['peak']:.0f} m), attitude E / N / U "
+          + " / ".join(f"{x:.1e}" for x in linear["att"]) + ". With zero motion the same model matches the exact "
+          "static engine to 3e-9 of the peak (`tests/test_moored_linear.py`).\n")
+    w("## 5. The budget's initial-attitude row after a moored alignment\n")
     w("Linear error engine, 100 h, 16-position navigation, `jo2023` (`alignment.study.InitialAttitudeBudget`): "
       f"before alignment (the paper's 0.05 / 0.05 / 0.1 mil) **{budget['before']:.3f} NM**.\n")
     w("| alignment (1 h, 5 deg, 8 s) | row from the filter covariance [NM] | row from the MC errors [NM] | factor vs "
@@ -345,7 +436,8 @@ def main(argv=None) -> int:
             errs = np.array([c["err"][-1] for c in cs]) * units.MIL
             rows[sch] = {"cov": bud.row(pm) / units.NM, "mc": bud.row_samples(errs) / units.NM}
     budget = {"before": bud.before() / units.NM, "rows": rows}
-    path = write_docs(Path(a.out), res, coarse, budget, time.perf_counter() - t0, a.runs, a.rate)
+    linear = linear_agreement()
+    path = write_docs(Path(a.out), res, coarse, budget, time.perf_counter() - t0, a.runs, a.rate, linear)
     print(path)
     return 0
 

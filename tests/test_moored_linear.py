@@ -3,6 +3,7 @@ static engine with zero motion, and against the nonlinear strapdown on a swaying
 import numpy as np
 import pytest
 
+from alignment.moored_study import linear_check_errors
 from rins_cal import units
 from rins_cal.linear import LinearEngine
 from rins_cal.linear.moving import MovingLinearEngine
@@ -10,24 +11,6 @@ from rins_cal.moored import MooredMotion, load_motion
 from rins_cal.moving_truth import simulate_moving
 from rins_cal.navigate import navigate
 from rins_cal.scenario import load_scenario
-from rins_cal.sensors import SensorErrors
-
-
-def small_errors(seed=5, thermal=True):
-    """Small errors of every constant kind (a navigation-grade IMU after calibration)."""
-    rng = np.random.default_rng(seed)
-
-    def mis(s):
-        m = rng.normal(0, s, (3, 3))
-        return m - np.diag(np.diag(m))
-
-    dh, ug, ppm, asec = units.DEG_PER_H, units.UG, units.PPM, units.ARCSEC
-    return SensorErrors(gyro_bias=rng.normal(0, 0.005 * dh, 3), accel_bias=rng.normal(0, 20 * ug, 3),
-                        gyro_scale=rng.normal(0, 5 * ppm, 3), accel_scale=rng.normal(0, 20 * ppm, 3),
-                        gyro_misalign=mis(3 * asec), accel_misalign=mis(5 * asec),
-                        thermal=np.diag([0.002 * dh, 0.0, 0.0]) if thermal else np.zeros((3, 3)),
-                        thermal_tau=3 * 3600.0, magnetic=np.eye(3) * 0.002 * dh / units.GAUSS,
-                        init_att=np.array([20e-6, -15e-6, 100e-6]))
 
 
 def agreement(rate_hz, duration, step):
@@ -35,7 +18,7 @@ def agreement(rate_hz, duration, step):
     difference between the nonlinear strapdown and the linear model, over the peak error."""
     sc = load_scenario("jo2023").with_(rate_hz=rate_hz)
     mot = load_motion("moored-5deg-8s")
-    e = small_errors()
+    e = linear_check_errors()
     d = simulate_moving(sc, mot, e, duration=duration)
     r = navigate(d, vertical="reference", output_step=1.0)
     h = MovingLinearEngine(sc, mot, duration=duration, output_step=1.0, step=step).run(e)
