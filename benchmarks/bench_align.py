@@ -18,7 +18,8 @@ Reports, measured in the same run (the machine is shared, so ratios are what to 
   with the same model;
 * ``moored``: the same 1 h at 100 Hz on a swaying base (5 deg roll at 8 s, lever arm,
   ``moored-5deg-8s``) from the moving-base truth generator: the library call with the
-  inertial coarse step and the wave states.
+  inertial coarse step and the wave states, and ``rins-cal align`` on it as a fresh
+  process (default model and measurement) beside that library call.
 
 Usage: ``PYTHONPATH=. python benchmarks/bench_align.py [--repeat 3] [--json]``
 """
@@ -43,7 +44,8 @@ def _best(fn, repeat):
 
 def _command(data, sc, repeat):
     """``rins-cal align`` as a fresh process on ``data`` written to a temporary file, and
-    the library call with the CLI's model, in the same run."""
+    the library call with the CLI's model, in the same run; ``bare``: a fresh process
+    that only starts Python (the floor of any command)."""
     import os
     import resource
     import subprocess
@@ -68,10 +70,14 @@ def _command(data, sc, repeat):
             r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
         d2 = read_dataset(path)
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], env=env, check=True)
+        t_bare = time.perf_counter() - t
     from rins_cal.scenario import load_scenario
-    model = FilterModel.from_table(load_scenario("jo2023").errors, systematic=True, fold=True)
+    seg = data.meta.get("segments") or {}
+    model = FilterModel.from_table(load_scenario("jo2023").errors, systematic=1 in seg.get("kind", []), fold=True)
     t_lib, _ = _best(lambda: align(d2, model), repeat)
-    return {"wall": min(walls), "cpu": min(cpus), "library": t_lib}
+    return {"wall": min(walls), "cpu": min(cpus), "library": t_lib, "bare": t_bare}
 
 
 def measure(repeat: int = 3) -> dict:
@@ -137,6 +143,7 @@ def measure(repeat: int = 3) -> dict:
     moored = simulate_moving(sc, load_motion("moored-5deg-8s"), duration=3600.0)
     align(moored, model, duration=400.0)                               # compile the coarse kernel
     t_moored, _ = _best(lambda: align(moored, model), max(1, repeat - 1))
+    cmd_m = _command(moored, sc, max(1, repeat - 1))
 
     out = {"samples": data.n, "rate_hz": data.rate_hz, "updates": n_upd, "align_s": t_align,
            "align_median_s": t_align_med, "filterpy_floor_s": t_floor, "expm_per_block_s": t_direct,
@@ -144,7 +151,8 @@ def measure(repeat: int = 3) -> dict:
            "ratio_direct_to_align": t_direct / t_align, "samples_per_s": data.n / t_align,
            "target_s": 5.0, "meets_target": t_align < 5.0, "repeat": repeat,
            "command_wall_s": cmd["wall"], "command_cpu_s": cmd["cpu"], "library_same_model_s": cmd["library"],
-           "moored_align_s": t_moored}
+           "moored_align_s": t_moored, "moored_command_wall_s": cmd_m["wall"], "moored_command_cpu_s": cmd_m["cpu"],
+           "moored_library_same_model_s": cmd_m["library"], "python_start_s": cmd["bare"]}
     return out
 
 
@@ -174,6 +182,11 @@ def main(argv=None) -> int:
               f"  target < 5 s: {'met' if out['command_wall_s'] < 5 else 'NOT met'}")
         print(f"  moored base (5 deg, 8 s, lever arm, wave states): {out['moored_align_s']:7.3f} s  "
               f"target < 5 s: {'met' if out['moored_align_s'] < 5 else 'NOT met'}")
+        print(f"  rins-cal align, moored (fresh process, default model): {out['moored_command_wall_s']:7.3f} s wall, "
+              f"{out['moored_command_cpu_s']:.3f} s CPU; the library call with that model "
+              f"{out['moored_library_same_model_s']:.3f} s  target < 5 s: "
+              f"{'met' if out['moored_command_wall_s'] < 5 else 'NOT met'}")
+        print(f"  a bare Python start (the floor of any command): {out['python_start_s']:.3f} s")
     return 0
 
 

@@ -150,3 +150,27 @@ def test_mooring_position_measurement_consistent():
     from rins_cal.simulate import simulate
     with pytest.raises(InputError, match="moored"):
         align(simulate(sc, run=0, duration=200.0), model, measurement="position")
+
+
+@pytest.mark.slow
+def test_mooring_position_monte_carlo_sigma_matches_spread():
+    """40 runs of 30 min, 5 deg at 8 s, rotating, the mooring-position measurement: the
+    heading's and the east tilt's RMS error within 20 % of the filter's sigma (40 runs:
+    the RMS itself is uncertain by 11 %), the north tilt not optimistic (measured 0.78
+    over 24 runs: conservative, the mooring point's 1 cm sigma exceeds the exact
+    simulated point), the mean NEES within the 95 % range of chi2 with 120 degrees of
+    freedom / 40 (2.3 - 3.8) or below it."""
+    sc = study_scenario("jo2023-16", rate_hz=10.0)
+    t = sc.errors
+    model = FilterModel(gyro_bias=t.gyro_bias, accel_bias=t.accel_bias, gyro_arw=t.gyro_arw, accel_vrw=t.accel_vrw)
+    errs, sig, nees = [], [], []
+    for run in range(40):
+        d = simulate_moving(sc, sway_motion(5.0, 8.0), run=100 + run, duration=1800.0)
+        r = align(d, model, measurement="position")
+        e = r.phi_errors(d)[-1]
+        errs.append(e)
+        sig.append(r.sigma[-1, :3])
+        nees.append(e @ np.linalg.solve(r.P[0:3, 0:3], e))
+    ratio = np.sqrt((np.array(errs) ** 2).mean(0)) / np.sqrt((np.array(sig) ** 2).mean(0))
+    assert abs(ratio[2] - 1) < 0.2 and abs(ratio[0] - 1) < 0.2 and 0.6 < ratio[1] < 1.2
+    assert np.mean(nees) < 3.8
