@@ -81,11 +81,13 @@ def run_case(scheme: str, amp: float, period: float, lat: float, run: int, *, ra
     r = align(d, _model(sc))
     e = r.phi_errors(d)
     idx = [int(np.searchsorted(r.time, t - 1e-6)) for t in TIMES if t <= duration]
-    rp = align(d, _model(sc), measurement="position")          # the same data, the mooring point's position
-    ep = rp.phi_errors(d)
-    pos = {"err": (ep[idx] / units.MIL).tolist(), "sigma": (rp.sigma[idx, :3] / units.MIL).tolist(),
-           "nees": float(ep[-1] @ np.linalg.solve(rp.P[0:3, 0:3], ep[-1])),
-           "innov_rms": np.sqrt((rp.innovation ** 2).mean(0)).tolist(), "P_phi": rp.P[0:3, 0:3].tolist()}
+    pos = None
+    if amp > 0:                  # the same data, the mooring point's position (a moored base only)
+        rp = align(d, _model(sc), measurement="position")
+        ep = rp.phi_errors(d)
+        pos = {"err": (ep[idx] / units.MIL).tolist(), "sigma": (rp.sigma[idx, :3] / units.MIL).tolist(),
+               "nees": float(ep[-1] @ np.linalg.solve(rp.P[0:3, 0:3], ep[-1])),
+               "innov_rms": np.sqrt((rp.innovation ** 2).mean(0)).tolist(), "P_phi": rp.P[0:3, 0:3].tolist()}
     return {"pos": pos, "scheme": scheme, "amp": amp, "period": period, "lat": lat, "run": run,
             "time": r.time[idx].tolist(), "err": (e[idx] / units.MIL).tolist(),
             "sigma": (r.sigma[idx, :3] / units.MIL).tolist(),
@@ -270,7 +272,7 @@ def write_docs(out: Path, res: list[dict], coarse: list[dict], budget: dict, sec
         for k, ax in zip((0, 2), axes):
             ax.loglog(t / 3600, msig[:, k], "-", color=col, label=f"filter sigma, {sch}")
             ax.loglog(t / 3600, rms[:, k], "o", color=col, label=f"MC RMS ({len(cs)} runs), {sch}")
-        if all("pos" in c for c in cs):
+        if all(c.get("pos") for c in cs):
             err = np.array([c["pos"]["err"] for c in cs])
             sig = np.array([c["pos"]["sigma"] for c in cs])
             rms_p, msig_p = np.sqrt((err ** 2).mean(0)), np.sqrt((sig ** 2).mean(0))
