@@ -87,17 +87,22 @@ class WaveModel:
         return f, q
 
 
+def _van_loan(f: np.ndarray, q: np.ndarray, T: float):
+    """Phi = e^{F T} and Qd = Int_0^T e^{F s} Q e^{F^T s} ds by one exponential (van Loan)."""
+    n = f.shape[0]
+    m = np.zeros((2 * n, 2 * n))
+    m[:n, :n] = -f * T
+    m[:n, n:] = q * T
+    m[n:, n:] = f.T * T
+    e = expm(m)
+    phi = e[n:, n:].T
+    qd = phi @ e[:n, n:]
+    return phi, 0.5 * (qd + qd.T)
+
+
 def wave_transition(model: WaveModel, T: float):
     """Phi and Qd of the wave states over ``T`` s (van Loan)."""
-    f, q = model.continuous()
-    m = np.zeros((12, 12))
-    m[:6, :6] = -f * T
-    m[:6, 6:] = q * T
-    m[6:, 6:] = f.T * T
-    e = expm(m)
-    phi = e[6:, 6:].T
-    qd = phi @ e[:6, 6:]
-    return phi, 0.5 * (qd + qd.T)
+    return _van_loan(*model.continuous(), T)
 
 
 def position_noise(a_nav: np.ndarray, gyro_arw: float, accel_vrw: float, T: float) -> np.ndarray:
@@ -107,14 +112,7 @@ def position_noise(a_nav: np.ndarray, gyro_arw: float, accel_vrw: float, T: floa
     f[0:6, 0:6] = a_nav
     f[6:9, 3:6] = np.eye(3)
     q = np.diag([gyro_arw ** 2] * 3 + [accel_vrw ** 2] * 3 + [0.0] * 3)
-    m = np.zeros((18, 18))
-    m[:9, :9] = -f * T
-    m[:9, 9:] = q * T
-    m[9:, 9:] = f.T * T
-    e = expm(m)
-    phi = e[9:, 9:].T
-    qd = phi @ e[:9, 9:]
-    return 0.5 * (qd + qd.T)
+    return _van_loan(f, q, T)[1]
 
 
 def wave_model_from_motion(motion, heading: float | None = None) -> WaveModel:

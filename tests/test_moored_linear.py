@@ -3,7 +3,7 @@ static engine with zero motion, and against the nonlinear strapdown on a swaying
 import numpy as np
 import pytest
 
-from alignment.moored_study import linear_check_errors
+from alignment.moored_study import linear_agreement
 from rins_cal import units
 from rins_cal.linear import LinearEngine
 from rins_cal.linear.moving import MovingLinearEngine
@@ -11,22 +11,6 @@ from rins_cal.moored import MooredMotion, load_motion
 from rins_cal.moving_truth import simulate_moving
 from rins_cal.navigate import navigate
 from rins_cal.scenario import load_scenario
-
-
-def agreement(rate_hz, duration, step):
-    """(relative position difference, relative attitude difference per axis): the largest
-    difference between the nonlinear strapdown and the linear model, over the peak error."""
-    sc = load_scenario("jo2023").with_(rate_hz=rate_hz)
-    mot = load_motion("moored-5deg-8s")
-    e = linear_check_errors()
-    d = simulate_moving(sc, mot, e, duration=duration)
-    r = navigate(d, vertical="reference", output_step=1.0)
-    h = MovingLinearEngine(sc, mot, duration=duration, output_step=1.0, step=step).run(e)
-    assert np.allclose(r.time, h.t)
-    lin_pos = np.stack([h.north, h.east], 1)
-    pos = np.abs(r.pos_err - lin_pos).max() / np.abs(r.pos_err).max()
-    att = np.abs(r.att_err - h.phi).max(axis=0) / np.abs(r.att_err).max(axis=0)
-    return pos, att, np.abs(r.pos_err).max()
 
 
 def test_zero_motion_matches_the_exact_static_engine():
@@ -51,7 +35,8 @@ def test_moving_linear_model_agrees_with_the_strapdown():
     follows the nonlinear strapdown to 1e-3 of the peak position error (250 m) and
     5e-3 of each attitude component's peak (the strapdown's own 10 Hz truncation of
     the rolling is most of it: 4e-4 at 20 Hz, see the slow test)."""
-    pos, att, peak = agreement(10.0, 3600.0, 0.1)
+    a = linear_agreement(10.0, 3600.0, 0.1)
+    pos, att, peak = a["pos"], np.array(a["att"]), a["peak"]
     assert peak > 100.0
     assert pos < 1e-3
     assert np.all(att < 5e-3)
@@ -61,7 +46,8 @@ def test_moving_linear_model_agrees_with_the_strapdown():
 def test_moving_linear_model_agrees_with_the_strapdown_2h_100hz():
     """The same over 2 h at 100 Hz, RK step 0.05 s: 2e-4 of the peak position error,
     1e-3 of each attitude component's peak."""
-    pos, att, peak = agreement(100.0, 7200.0, 0.05)
+    a = linear_agreement(100.0, 7200.0, 0.05)
+    pos, att = a["pos"], np.array(a["att"])
     assert pos < 2e-4
     assert np.all(att < 1e-3)
 

@@ -339,6 +339,12 @@ class MovingLinearEngine:
                 self.progress(k0 + m, self.n_steps)
         return out_x, (out_p if noise else None)
 
+    def _trapezoid(self) -> np.ndarray:
+        """Weights of the trapezoid rule on the output times."""
+        w = np.full(len(self.t), self.t[1] - self.t[0])
+        w[0] = w[-1] = 0.5 * w[0]
+        return w
+
     def _north_east(self, state):
         return np.stack([self.scale_n * state[:, 5], self.scale_e * state[:, 6]], axis=1)
 
@@ -349,9 +355,7 @@ class MovingLinearEngine:
         if tau not in self._sens:
             state, _ = self._integrate(tau)
             hh = self._north_east(state)
-            w = np.full(len(self.t), self.t[1] - self.t[0])
-            w[0] = w[-1] = 0.5 * w[0]
-            mm = np.einsum("k,kap,kaq->pq", w, hh, hh) / self.duration
+            mm = np.einsum("k,kap,kaq->pq", self._trapezoid(), hh, hh) / self.duration
             self._sens[tau] = Sensitivity(self.t.copy(), hh, mm, state, tau)
         return self._sens[tau]
 
@@ -371,7 +375,6 @@ class MovingLinearEngine:
             _, p = self._integrate(0.0, gyro_arw, accel_vrw, noise=True)
             vn = self.scale_n ** 2 * p[:, 5, 5]
             ve = self.scale_e ** 2 * p[:, 6, 6]
-            w = np.full(len(self.t), self.t[1] - self.t[0])
-            w[0] = w[-1] = 0.5 * w[0]
-            self._noise[key] = NoiseCovariance(self.t.copy(), vn, ve, float(w @ (vn + ve)) / self.duration, p)
+            ms = float(self._trapezoid() @ (vn + ve)) / self.duration
+            self._noise[key] = NoiseCovariance(self.t.copy(), vn, ve, ms, p)
         return self._noise[key]
