@@ -297,7 +297,7 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
             if by_pos:
                 if key not in pos_cache:
                     pos_cache[key] = position_noise(transition.a_nav, model.gyro_arw, model.accel_vrw, T)
-                e_at, g1, _, g2 = transition.canonical(T)
+                _, g1, _, g2 = transition.canonical(T)
                 b0, b1 = coupling(model, s0, s1, gg[0], gg[1], ga[0], ga[1])
                 phi_full[dp, 0:6] = g1[3:6]
                 phi_full[dp, 6:n_x] = (g2 @ b0 / T + (b1 - b0 * (0.5 * T)))[3:6]
@@ -349,7 +349,7 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
     return AlignmentResult(out_t, out_i, out_q, out_sig, out_bg, out_ba, out_y, out_eig, kf.P[:n_x, :n_x].copy(),
                            timeline.mat_bs(t_end), coarse, model, m * dt, site, snaps, model.state_names(),
                            timeline.mat_bs(0.0), m_g.copy(), m_a.copy(), v.copy(), wave,
-                           None if wave is None else kf.x[n_x:].copy())
+                           None if wave is None else kf.x[n_x:n_x + 6].copy())
 
 
 def _block_diag(a, b):
