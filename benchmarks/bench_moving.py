@@ -8,7 +8,8 @@ from the simulator. Timed: ``navigate`` on the moored data without its truth (th
 what a user's moored record costs), with the true track and the vertical channel held,
 with the true track (position
 error against the moving truth and the vertical reference: the kernel plus the track's
-exact kinematics, computed chunk by chunk), and on the static data. Target: at least
+exact kinematics, compiled, chunk by chunk; held: the track at the update ends only),
+and on the static data (the same kernel: the reference of the run). Target: at least
 5 M samples/s for the moving-base kernel. The truth generator's own rate is reported
 for scale (it is a validation reference, not the production simulator).
 """

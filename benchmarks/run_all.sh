@@ -11,7 +11,7 @@ tmp="$out.part$$"
   echo "# rins-cal benchmarks, $(date -u '+%Y-%m-%d %H:%M UTC'), $(nproc) cores, git $(git rev-parse --short HEAD 2>/dev/null || echo '?')"
   echo "# each script measures its reference in the same run; regenerate: bash benchmarks/run_all.sh"
   echo "# load average at the start: $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?') (a shared machine: compare ratios)"
-  for b in bench_strapdown bench_simulate bench_linear bench_budget bench_scaling bench_fit bench_align bench_allan; do
+  for b in bench_strapdown bench_simulate bench_linear bench_budget bench_scaling bench_fit bench_align bench_moving bench_allan; do
     echo
     echo "=== benchmarks/$b.py"
     rc=0
