@@ -579,7 +579,8 @@ def _track_kernel(t_first, h, n, amp, omega, phase, ptr, lever, m0, mh, inv_m, i
     sinusoid ``a sin(w t + p)`` is started exactly and then advanced by the rotation
     ``(s, c) <- (s cw + c sw, c cw - s sw)`` (six flops a sample; over a chunk of 65 536
     samples the recurrence drifts by 1e-14 relative), the lever arm turned as in
-    :meth:`rins_cal.moored.MooredMotion.imu_position`."""
+    :meth:`rins_cal.moored.MooredMotion.imu_position` (the cosines of the angles, below
+    90 deg by the motion file's checks, as sqrt(1 - sin^2))."""
     nc = len(amp)
     s = np.empty(nc)
     c = np.empty(nc)
@@ -608,17 +609,20 @@ def _track_kernel(t_first, h, n, amp, omega, phase, ptr, lever, m0, mh, inv_m, i
             s[k] = sk * cw[k] + c[k] * sw[k]
             c[k] = c[k] * cw[k] - sk * sw[k]
         # Ry(roll), Rx(pitch), Rz(-yaw) with their derivatives
-        cr, sr = math.cos(val[2]), math.sin(val[2])
+        sr = math.sin(val[2])
+        cr = math.sqrt(1.0 - sr * sr)
         x1 = cr * lx + sr * lz
         z1 = -sr * lx + cr * lz
         dx1 = der[2] * z1
         dz1 = -der[2] * x1
-        cp, sp = math.cos(val[1]), math.sin(val[1])
+        sp = math.sin(val[1])
+        cp = math.sqrt(1.0 - sp * sp)
         y2 = cp * ly - sp * z1
         z2 = sp * ly + cp * z1
         dy2 = -sp * dz1 - der[1] * z2
         dz2 = cp * dz1 + der[1] * y2
-        cy, sy = math.cos(val[0]), math.sin(val[0])
+        sy = math.sin(val[0])
+        cy = math.sqrt(1.0 - sy * sy)
         x3 = cy * x1 + sy * y2
         y3 = -sy * x1 + cy * y2
         dx3 = cy * dx1 + sy * dy2 + der[0] * y3
