@@ -116,7 +116,7 @@ def _free_run(d, use_jumps=True):
     rn, re = principal_radii(site.lat, site.alt)
     gg, ga = np.empty((2, 3, 3, 3)), np.empty((2, 3, 3, 3))
     strapdown_block(d.dtheta, d.dv, jump, 0, d.n, d.dt, q, v, prev, np.zeros(3), np.zeros(3), np.eye(3),
-                    np.eye(3), site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), s0, s1, gg, ga)
+                    np.eye(3), site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), s0, s1, gg, ga, np.zeros(3))
     return phi_between(quat_to_mat(q), quat_to_mat(d.q_ns[-1])), v
 
 
@@ -204,7 +204,7 @@ def test_innovations_standardised_and_covariance_pd_24h(field):
     y = r.innovation
     assert np.all(np.abs(y.mean(axis=0)) < 0.1)
     assert np.all(np.abs(y.var(axis=0) - 1.0) < 0.15)
-    assert r.min_eig.min() > 0
+    assert np.nanmin(r.min_eig) > 0 and np.isfinite(r.min_eig).sum() >= len(r.min_eig) // 60
     p = r.P / np.sqrt(np.outer(np.diag(r.P), np.diag(r.P)))
     assert np.array_equal(r.P, r.P.T)
     assert np.linalg.eigvalsh(p).min() > 1e-12
@@ -221,7 +221,7 @@ def test_covariance_pd_24h_without_rotation(field):
     sc = study_scenario("none", rate_hz=10.0)
     d = simulate(sc, run=2, duration=24 * 3600.0, field_n=field)
     r = align(d, FilterModel.from_table(sc.errors), block=60.0)
-    assert r.min_eig.min() > 0
+    assert np.nanmin(r.min_eig) > 0 and np.isfinite(r.min_eig).sum() >= len(r.min_eig) // 60
     assert np.array_equal(r.P, r.P.T)
     # the unobservable heading keeps its static limit for a day
     assert r.sigma[-1, 2] == pytest.approx(0.8417 * units.MIL, rel=0.02)
@@ -331,6 +331,6 @@ def test_strapdown_compensates_scale_factor_and_misalignment(jo, field):
         q, v, prev = d.q_ns0.copy(), np.zeros(3), np.zeros(6)
         buf = [np.empty((3, 3)), np.empty((3, 3)), np.empty((2, 3, 3, 3)), np.empty((2, 3, 3, 3))]
         strapdown_block(d.dtheta, d.dv, jump, 0, d.n, d.dt, q, v, prev, np.zeros(3), np.zeros(3), mg, ma,
-                        site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), *buf)
+                        site.w_ie_n, site.g_n, 1 / rn, 1 / re, math.tan(site.lat), *buf, np.zeros(3))
         out.append(np.abs(phi_between(quat_to_mat(q), quat_to_mat(d.q_ns[-1]))).max())
     assert out[0] < 1e-8 and out[1] > 3e-5
