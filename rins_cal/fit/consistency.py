@@ -154,7 +154,8 @@ def consistency_report(pb, g, values, eg, ea, res) -> dict:
         ang = float(axis_s @ r)
         sig = float(math.sqrt(np.sum((sig_blk[blk] * axis_s) ** 2)))
         turns.append({"segment": int(s_idx), "t0": float(segs.t0[s_idx]),
-                      "angle": float(segs.rate[s_idx] * segs.duration[s_idx]),
+                      "angle": float(st.turn_angle[s_idx] if st.turn_angle is not None
+                                     else segs.rate[s_idx] * segs.duration[s_idx]),
                       "residual": -ang, "residual_arcsec": -ang / units.ARCSEC, "z": -ang / sig if sig > 0 else 0.0})
     bad = [t for t in turns if abs(t["z"]) > 5.0]
     if bad:

@@ -41,6 +41,29 @@ def cramer_rao(scenario, procedure: Procedure, errors: SensorErrors, model: str,
                arw: float | None = None, vrw: float | None = None, estimate_tau: bool | None = None) -> CramerRao:
     """CRB of the coordinates of ``model`` for the truth ``errors`` on ``procedure`` at the site
     and sample rate of ``scenario``. ``arw``/``vrw`` default to the truth's noise densities."""
+    sj = sample_jacobian(scenario, procedure, errors, model, prior=prior, options=options, estimate_tau=estimate_tau)
+    dt = 1.0 / scenario.rate_hz
+    arw = errors.gyro_arw if arw is None else arw
+    vrw = errors.accel_vrw if vrw is None else vrw
+    w = np.concatenate([np.full(3, 1.0 / (arw ** 2 * dt)), np.full(3, 1.0 / (vrw ** 2 * dt))])
+    fisher = np.einsum("kip,i,kiq->pq", sj.J, w, sj.J) + np.diag(sj.prior_info)
+    return CramerRao(sj.names, np.linalg.inv(fisher), sj.p)
+
+
+@dataclass
+class SampleJacobian:
+    J: np.ndarray            # (n, 6, n_par): d(dtheta_k, dv_k) / d(coordinate)
+    names: list
+    p: int                   # estimated coordinates (first)
+    prior_info: np.ndarray   # (n_par,) prior information of each coordinate (0: none)
+
+
+def sample_jacobian(scenario, procedure: Procedure, errors: SensorErrors, model: str, *,
+                    prior: ErrorTable | None = None, options: FitOptions | None = None,
+                    estimate_tau: bool | None = None, reduce=None) -> SampleJacobian:
+    """Sensitivities of every raw sample to the fit's coordinates, by central differences of
+    the simulator (noise and processes off), and the priors of the coordinates. ``reduce``
+    maps the (n, 6) samples of each run to what the bound is of (e.g. block sums)."""
     options = options or FitOptions()
     prior = prior or scenario.errors
     spec = parse_model(model)
@@ -70,7 +93,8 @@ def cramer_rao(scenario, procedure: Procedure, errors: SensorErrors, model: str,
     def run(theta, mat_nb, tau):
         e = from_vector(theta, thermal_tau=tau)
         d = simulate_procedure(scenario.with_(mat_nb=mat_nb), procedure, e, field_n=field_n)
-        return np.hstack([d.dtheta, d.dv])
+        y = np.hstack([d.dtheta, d.dv])
+        return y if reduce is None else reduce(y)
 
     jac = []
     for k in range(p + q):
@@ -91,18 +115,12 @@ def cramer_rao(scenario, procedure: Procedure, errors: SensorErrors, model: str,
         ym = run(theta0, mat_nb0, quiet.thermal_tau * math.exp(-h))
         jac.append((yp - ym) / (2 * h))
     J = np.stack(jac, axis=-1)                        # (n, 6, n_par)
-    dt = 1.0 / scenario.rate_hz
-    arw = errors.gyro_arw if arw is None else arw
-    vrw = errors.accel_vrw if vrw is None else vrw
-    w = np.concatenate([np.full(3, 1.0 / (arw ** 2 * dt)), np.full(3, 1.0 / (vrw ** 2 * dt))])
-    fisher = np.einsum("kip,i,kiq->pq", J, w, J)
     prior_info = np.zeros(n_par)
     prior_info[p:p + q] = 1.0 / nvar
     prior_info[p + q:p + q + 3] = 1.0 / np.array([options.base_tilt, options.base_tilt, options.base_heading]) ** 2
-    fisher += np.diag(prior_info)
     names = (gb.names[:gb.p] + ab.names[:ab.p] + gb.names[gb.p:] + ab.names[ab.p:]
              + ["base.tilt_E", "base.tilt_N", "base.heading"] + (["log_thermal_tau"] if thermal else []))
-    return CramerRao(names, np.linalg.inv(fisher), p)
+    return SampleJacobian(J, names, p, prior_info)
 
 
 def _ref(name, table):

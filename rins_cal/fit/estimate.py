@@ -533,8 +533,9 @@ def segmentation(data, source=None) -> list:
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"the dataset's procedure cannot be read ({exc})", source=source, key="meta.procedure",
                          fix="write the procedure as rins-cal does (see docs/file-formats.md)") from None
-    return match_procedure(detect_turns(data.dtheta, data.dt), procedure, segments=data.meta.get("segments"),
-                           source=source)
+    enc = getattr(data, "encoder", None)
+    return match_procedure(detect_turns(data.dtheta, data.dt, t_end=data.time, encoder=enc), procedure,
+                           segments=data.meta.get("segments"), source=source)
 
 
 def fit_stats(stats: BlockStats, model: str = "default", *, prior: ErrorTable | None = None,

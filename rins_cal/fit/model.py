@@ -13,7 +13,8 @@ For a block spanning ``[t_a, t_b]`` (IMU frame s, the sums of the increments):
 with h = t_b - t_a and the thermal state settled in the start attitude. The attitude of
 the IMU in the base, ``mat_sb(t)``, is known from the gimbal (the segment table); within
 a turn about the base axis a at rate r it is ``mat_s0b R(a, -r tau)`` and every integral
-is in closed form. The base attitude ``nRb`` is unknown (levelled and pointed only
+is in closed form. A turn of any other rate profile is a chain of such pieces along the
+path the data show (:mod:`rins_cal.fit.path`). The base attitude ``nRb`` is unknown (levelled and pointed only
 approximately); it is a variable of the fit, perturbed on the right:
 ``nRb <- nRb Exp(delta)``, so ``d(mat_bn x_n)/d delta = [mat_bn x_n x]``.
 
@@ -58,24 +59,32 @@ class CalModel:
     def __init__(self, stats: BlockStats, site: SiteVectors):
         self.stats = stats
         self.site = site
-        segs = stats.segments
+        # the turns along their measured paths where the statistics have them (fit.path):
+        # every segment of the model turns at a constant rate
+        segs = stats.path if stats.path is not None else stats.segments
+        self.segments = segs
         self.n_blocks = len(stats.start)
-        # pieces: (block, segment, local start, local end) where a block crosses segments
+        # pieces: (block, segment, local start, local end, weight) where a block crosses
+        # segments; a dropped sample inside a block is a piece of weight -1
         lo, hi = stats.t_lo, stats.t_hi
         seg_end = segs.t0 + segs.duration
         seg_end[-1] = max(seg_end[-1], hi[-1])
-        i0 = np.clip(np.searchsorted(segs.t0, lo, side="right") - 1, 0, len(segs) - 1)
-        i1 = np.clip(np.searchsorted(segs.t0, hi, side="left") - 1, 0, len(segs) - 1)
-        pb, ps, pa, pz = [], [], [], []
-        for b in range(self.n_blocks):
-            for i in range(i0[b], max(i0[b], i1[b]) + 1):
-                a_, z_ = max(lo[b], segs.t0[i]), min(hi[b], seg_end[i])
-                if z_ - a_ > 1e-9 or (i == i0[b] and i1[b] <= i0[b]):
-                    pb.append(b); ps.append(i); pa.append(a_ - segs.t0[i]); pz.append(z_ - segs.t0[i])
+        spans = [(b, lo[b], hi[b], 1.0) for b in range(self.n_blocks)]
+        if stats.gaps is not None:
+            spans += [(int(b), a_, z_, -1.0) for b, a_, z_ in stats.gaps]
+        pb, ps, pa, pz, pw = [], [], [], [], []
+        for b, t_a, t_b, w in spans:
+            i0 = int(np.clip(np.searchsorted(segs.t0, t_a, side="right") - 1, 0, len(segs) - 1))
+            i1 = int(np.clip(np.searchsorted(segs.t0, t_b, side="left") - 1, 0, len(segs) - 1))
+            for i in range(i0, max(i0, i1) + 1):
+                a_, z_ = max(t_a, segs.t0[i]), min(t_b, seg_end[i])
+                if z_ - a_ > 1e-9 or (i == i0 and i1 <= i0):
+                    pb.append(b); ps.append(i); pa.append(a_ - segs.t0[i]); pz.append(z_ - segs.t0[i]); pw.append(w)
         self.p_block = np.array(pb, dtype=np.int64)
         self.p_seg = np.array(ps, dtype=np.int64)
         self.p_ta = np.array(pa)
         self.p_tb = np.array(pz)
+        self.p_w = np.array(pw)
         self.p_h = self.p_tb - self.p_ta
         # per-segment forcing of the IMU-frame projection: mat_sb(t) = F0 + F1 cos + F2 sin
         m0t = np.transpose(segs.mat_bs0, (0, 2, 1))
@@ -101,14 +110,15 @@ class CalModel:
         phi_p = (self.F0[self.p_seg] * self.p_h[:, None, None] + self.F1[self.p_seg] * self.p_C[:, None, None]
                  + self.F2[self.p_seg] * self.p_S[:, None, None])
         nb = self.n_blocks
+        w = self.p_w
         self.h = np.zeros(nb)
-        np.add.at(self.h, self.p_block, self.p_h)
+        np.add.at(self.h, self.p_block, w * self.p_h)
         self.Phi = np.zeros((nb, 3, 3))
-        np.add.at(self.Phi, self.p_block, phi_p)
+        np.add.at(self.Phi, self.p_block, w[:, None, None] * phi_p)
         self.gim = np.zeros((nb, 3))
-        np.add.at(self.gim, self.p_block, self.gim_s[self.p_seg] * self.p_h[:, None])
+        np.add.at(self.gim, self.p_block, self.gim_s[self.p_seg] * (w * self.p_h)[:, None])
         self.coil = np.zeros((nb, 3))
-        np.add.at(self.coil, self.p_block, np.einsum("pij,pj->pi", phi_p, segs.field_b[self.p_seg]))
+        np.add.at(self.coil, self.p_block, w[:, None] * np.einsum("pij,pj->pi", phi_p, segs.field_b[self.p_seg]))
         self._thermal_cache: tuple | None = None
         self._reg_cache: tuple | None = None
         self._geo_cache: tuple | None = None
@@ -223,7 +233,7 @@ def _sensor_matrix(theta, scale, mis):
 def thermal_integrals(model: CalModel, tau: float):
     """Propagate Lambda (tau = Lambda u_b) over the segments for the time constant ``tau``;
     return the block integrals of Lambda and their derivatives with respect to log(tau)."""
-    segs = model.stats.segments
+    segs = model.segments
     m = len(segs)
     lam0 = np.empty((m, 3, 3))
     dlam0 = np.empty((m, 3, 3))
@@ -268,6 +278,7 @@ def thermal_integrals(model: CalModel, tau: float):
     nb = model.n_blocks
     out = np.zeros((nb, 3, 3))
     dout = np.zeros((nb, 3, 3))
-    np.add.at(out, model.p_block, integ)
-    np.add.at(dout, model.p_block, dinteg * tau)        # d/d log T = T d/dT
+    w = model.p_w[:, None, None]
+    np.add.at(out, model.p_block, w * integ)
+    np.add.at(dout, model.p_block, w * dinteg * tau)        # d/d log T = T d/dT
     return out, dout

@@ -78,8 +78,10 @@ def check_data(data, source=None) -> None:
     w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
     g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
     rates, forces = [], []
+    t_end = np.asarray(data.time, dtype=float)          # time stamps where the log has them
     for a, d in zip(t0[kind == 0], dur[kind == 0]):
-        k0, k1 = int(math.ceil(a / dt)) + 1, int(math.floor((a + d) / dt)) - 1
+        k0 = int(np.searchsorted(t_end, a + dt, side="left")) + 1
+        k1 = int(np.searchsorted(t_end, a + d, side="right")) - 1
         if k1 - k0 < 10:
             continue
         rates.append(np.linalg.norm(data.dtheta[k0:k1].mean(axis=0)) / dt)

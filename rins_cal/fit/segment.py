@@ -3,7 +3,9 @@ to the procedure that was run.
 
 A turn is where the angular rate, averaged over half a second (so that quantisation and
 noise average out), exceeds ``threshold`` (default 1e-3 rad/s, 0.06 deg/s: 14 times the
-Earth rate, far below any turntable's cruise rate). Nothing assumes a rate profile: the
+Earth rate, far below any turntable's cruise rate), in the gyro signal or, where the log
+has the gimbal encoders, in their angles. Times come from the time stamps where the log
+has them (dropped samples do not shift them). Nothing assumes a rate profile: the
 turn's rotation is the sum of its angular increments (whatever the ramps), less the
 Earth rate over its duration; its axis is mapped into the base frame through the IMU
 attitude before the turn that the procedure gives.
@@ -36,9 +38,17 @@ class Detected:
 
 
 def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, window: float = 0.5,
-                 merge_gap: float = 1.0, earth_rate: float = 7.292115e-5) -> list[Detected]:
-    """Turns as runs of samples whose half-second mean rate exceeds ``threshold`` (rad/s)."""
+                 merge_gap: float = 1.0, t_end: np.ndarray | None = None,
+                 encoder: np.ndarray | None = None) -> list[Detected]:
+    """Turns as runs of samples whose half-second mean rate exceeds ``threshold`` (rad/s).
+
+    ``t_end`` (n,): the end time of each sample (the time stamps; default ``(k + 1) dt``), so
+    that dropped samples do not shift the times. ``encoder`` (n, 2): the gimbal encoder angles
+    where the log has them; a sample is then moving when either the gyro or an encoder says
+    so (the encoder sees the table move without the gyro's noise and quantisation, the gyro
+    sees a turn of an encoder that is not read out)."""
     n = len(dtheta)
+    t_end = (np.arange(n) + 1.0) * dt if t_end is None else np.asarray(t_end, dtype=float)
     w = max(1, int(round(window / dt)))
     cs = np.zeros((n + 1, 3))
     np.cumsum(dtheta, axis=0, out=cs[1:])
@@ -46,6 +56,11 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
     hi = np.clip(lo + w, 0, n)
     rate = np.linalg.norm(cs[hi] - cs[lo], axis=1) / ((hi - lo) * dt)
     moving = rate > threshold
+    if encoder is not None and len(encoder) == n:
+        enc = np.unwrap(np.asarray(encoder, dtype=float), axis=0)
+        ce = np.vstack([enc[:1], enc])                 # angle at the start of each sample ~ end of the previous
+        erate = np.max(np.abs(ce[hi] - ce[lo]), axis=1) / ((hi - lo) * dt)
+        moving |= erate > threshold
     if not moving.any():
         return []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
@@ -61,9 +76,7 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
     for a, b in merged:
         a0, b0 = max(0, a - w), min(n, b + w)
         rot = cs[b0] - cs[a0]
-        # less the Earth rate over the turn: its projection is at most earth_rate * duration
-        out.append(Detected(a0 * dt, b0 * dt, rot))
-    del earth_rate
+        out.append(Detected(float(t_end[a0] - dt), float(t_end[b0 - 1]), rot))
     return out
 
 

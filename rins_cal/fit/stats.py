@@ -46,6 +46,7 @@ class Segments:
     mat_bs0: np.ndarray     # (m, 3, 3) attitude at the segment start
     label: np.ndarray       # (m,) stop attitude index, -1 in turns
     field_b: np.ndarray     # (m, 3) applied (coil) field in b, T
+    gimbal_axis: np.ndarray | None = None   # (m,) 0 outer, 1 inner, -1 stop (where the table records it)
 
     def __len__(self):
         return len(self.t0)
@@ -62,10 +63,12 @@ def segments_from_meta(meta: dict, source=None) -> Segments:
                          source=source, fix="make calibration datasets with rins-cal simulate --procedure")
     m = len(seg["t0"])
     field_b = np.array(seg.get("field_b", np.zeros((m, 3))), dtype=float).reshape(m, 3)
+    gax = seg.get("gimbal_axis")
     return Segments(np.array(seg["t0"], dtype=float), np.array(seg["duration"], dtype=float),
                     np.array(seg["kind"], dtype=np.int64), np.array(seg["axis_b"], dtype=float).reshape(m, 3),
                     np.array(seg["rate"], dtype=float), np.array(seg["mat_bs0"], dtype=float).reshape(m, 3, 3),
-                    np.array(seg["label"], dtype=np.int64), field_b)
+                    np.array(seg["label"], dtype=np.int64), field_b,
+                    None if gax is None or len(gax) != m else np.array(gax, dtype=np.int64))
 
 
 @dataclass
@@ -88,15 +91,20 @@ class BlockStats:
     quant_gyro: np.ndarray | None = None    # (3,) rms of the carried quantisation remainder, rad
     quant_accel: np.ndarray | None = None   # (3,) m/s
     noise_fit: dict = field(default_factory=dict)   # the block-length analysis behind the noise
-
+    times: np.ndarray | None = None   # (B, 2) start and end of each block on the sample clock, s
+    gaps: np.ndarray | None = None    # (g, 3) block, start, end of each dropped sample inside a block
+    path: Segments | None = None      # the segments with every turn along its measured path (fit.path)
+    path_parent: np.ndarray | None = None   # (m',) segment of each path piece
+    turn_angle: np.ndarray | None = None    # (m,) signed angle of each turn segment, rad
+    timing: dict = field(default_factory=dict)      # what the time stamps gave
 
     @property
     def t_lo(self) -> np.ndarray:
-        return self.start * self.dt
+        return self.start * self.dt if self.times is None else self.times[:, 0]
 
     @property
     def t_hi(self) -> np.ndarray:
-        return (self.start + self.count) * self.dt
+        return (self.start + self.count) * self.dt if self.times is None else self.times[:, 1]
 
     @property
     def is_stop(self) -> np.ndarray:
@@ -134,19 +142,24 @@ def _block_sums(x, starts, counts, sums, ss):
             ss[b, c] = q
 
 
-def _block_edges(segs: Segments, dt: float, n: int, block_time: float,
+def _block_edges(segs: Segments, t_end: np.ndarray, dt: float, block_time: float,
                  turn_blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample edges of the blocks, the segment of each block, and whether the block lies
     wholly inside its segment (a sample that straddles a segment boundary is a block of its
-    own: the model integrates across the boundary, the noise estimate leaves it out)."""
+    own: the model integrates across the boundary, the noise estimate leaves it out).
+    ``t_end`` (n,) is the end time of each sample on the sample clock (gaps where samples
+    were dropped)."""
+    n = len(t_end)
+    eps = 1e-6 * dt
+    t_start = t_end - dt
     edges = [0]
     owner: list[int] = []
     pure: list[bool] = []
     for i in range(len(segs)):
-        a = segs.t0[i] / dt
-        b = (segs.t0[i] + segs.duration[i]) / dt
-        k0 = max(int(math.ceil(a - 1e-6)), edges[-1])
-        k1 = n if i == len(segs) - 1 else min(int(math.floor(b + 1e-6)), n)
+        a = segs.t0[i]
+        b = segs.t0[i] + segs.duration[i]
+        k0 = max(int(np.searchsorted(t_start, a - eps, side="left")), edges[-1])
+        k1 = n if i == len(segs) - 1 else min(int(np.searchsorted(t_end, b + eps, side="right")), n)
         if k0 > edges[-1]:                       # samples straddling the previous boundary
             edges.append(k0)
             owner.append(max(i - 1, 0))
@@ -170,17 +183,61 @@ def _block_edges(segs: Segments, dt: float, n: int, block_time: float,
     return np.array(edges, dtype=np.int64), np.array(owner, dtype=np.int64), np.array(pure, dtype=bool)
 
 
+def sample_clock(data, source=None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """End time of each sample on the IMU's own clock and its nominal index.
+
+    Without time stamps the samples are contiguous: ``t_k = (k + 1) dt``. With them (a real
+    log, or the simulator's timing), the stamps carry jitter but the IMU samples on a steady
+    clock: the nominal index is the rounded stamp, a gap of more than half a sample between
+    stamps is a dropped sample, and the samples sit on the nominal clock
+    ``t_k = (k + 1) dt``, so the block lengths and the Earth-rate integration use the sample
+    clock, not the jittered stamps (the least-squares interval of the stamps is reported and
+    must agree with the rate to 1e-3). Returns (t_end (n,), index (n,), summary)."""
+    dt = data.dt
+    n = data.n
+    ts = getattr(data, "t_stamp", None)
+    if ts is None:
+        return (np.arange(n) + 1.0) * dt, np.arange(n, dtype=np.int64), {}
+    ts = np.asarray(ts, dtype=float)
+    k = np.round((ts - ts[0]) / dt).astype(np.int64) + int(round(ts[0] / dt - 1.0))
+    if np.any(np.diff(k) < 1):
+        raise InputError("two time stamps fall on the same sample of the nominal rate", source=source,
+                         key="t_stamp", fix="check the rate of the log against its time stamps")
+    A = np.stack([np.ones(n), k.astype(float)], axis=1)
+    (_, dt_fit), *_ = np.linalg.lstsq(A, ts, rcond=None)
+    if abs(dt_fit / dt - 1.0) > 1e-3:
+        raise InputError(f"the time stamps advance by {dt_fit:.6g} s a sample, the rate says {dt:.6g} s",
+                         source=source, key="t_stamp", fix="give the log's true rate")
+    t_end = (k + 1.0) * dt
+    resid = ts - t_end
+    summary = {"samples": int(n), "dropped": int(k[-1] - k[0] + 1 - n), "jitter_rms": float(np.std(resid)),
+               "jitter_peak_to_peak": float(np.ptp(resid)), "stamp_offset": float(np.mean(resid)),
+               "interval_from_stamps": float(dt_fit),
+               "method": "sample index from the rounded stamps on the nominal clock; gaps = dropped samples"}
+    return t_end, k, summary
+
+
 def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, source=None) -> BlockStats:
     """Block sums and noise estimates of an :class:`~rins_cal.simulate.ImuData`."""
     segs = segments_from_meta(data.meta, source)
     dt = data.dt
     n = data.n
-    if abs(segs.end - n * dt) > dt:
-        raise InputError(f"the segment table covers {segs.end:g} s but the data {n * dt:g} s",
+    t_end, k_nom, timing = sample_clock(data, source)
+    if abs(segs.end - t_end[-1]) > 1.5 * dt:
+        raise InputError(f"the segment table covers {segs.end:g} s but the data {t_end[-1]:g} s",
                          source=source, fix="the dataset is inconsistent: regenerate it")
-    edges, owner, pure = _block_edges(segs, dt, n, block_time, turn_blocks)
+    edges, owner, pure = _block_edges(segs, t_end, dt, block_time, turn_blocks)
     starts = edges[:-1]
     counts = np.diff(edges)
+    times = np.stack([t_end[starts] - dt, t_end[edges[1:] - 1]], axis=1)
+    gaps = []
+    for b in np.flatnonzero((k_nom[edges[1:] - 1] - k_nom[starts] + 1) != counts):
+        kk = k_nom[starts[b]:edges[b + 1]]
+        for j in np.flatnonzero(np.diff(kk) > 1):
+            for m in range(int(kk[j]) + 1, int(kk[j + 1])):
+                ke = t_end[starts[b] + j] + (m - kk[j]) * dt
+                gaps.append((b, ke - dt, ke))
+    gaps = np.array(gaps, dtype=float).reshape(-1, 3)
     nb = len(starts)
     sg = np.empty((nb, 3))
     qg = np.empty((nb, 3))
@@ -198,8 +255,22 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt)
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
+    path, parent, angles = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"])
     return BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
-                      rq_g, rq_a, {"gyro": fit_g, "accel": fit_a})
+                      rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
+
+
+def _turn_paths(data, segs, t_end, k_nom, quantum):
+    """The turns along their measured paths (:mod:`rins_cal.fit.path`)."""
+    from .. import earth
+    from .path import PATH_TOLERANCE, turn_paths
+    if not np.any(segs.kind == 1):
+        return None, None, np.zeros(len(segs))
+    site = data.meta.get("site") or {}
+    w_n = earth.earth_rate_n(float(site.get("lat", 0.0)))
+    mat_nb = np.array(data.meta.get("base_nominal", np.eye(3)), dtype=float)
+    return turn_paths(segs, t_end, data.dt, data.dtheta, mat_nb.T @ w_n, encoder=getattr(data, "encoder", None),
+                      k_nominal=k_nom, tolerance=PATH_TOLERANCE + float(np.max(quantum)))
 
 
 #: sums of this many samples are compared (at most ``MAX_NOISE_SPAN`` seconds long)

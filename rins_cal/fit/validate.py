@@ -121,23 +121,91 @@ REALISTIC = {"gyro_bi_sigma": 0.002 * units.DEG_PER_H, "gyro_bi_tau": units.HOUR
              "accel_vrw": 20.0 * units.UG, "accel_bi_sigma": 3.0 * units.UG, "accel_bi_tau": units.HOUR}
 
 
-def realistic_consistency(procedure: str = "dwell-zyy-coil", runs: int = 10, *, rate_hz: float = 0.5,
-                          bias_model: str = "gm", seed: int | None = None) -> Consistency:
-    """NEES per block over ``runs`` datasets of the realistic instrument (:data:`REALISTIC`,
-    simulated by the project's simulator with its sensor processes), fitted with the
-    Gauss-Markov states (``bias_model="gm"``) or the constant-bias model."""
+#: the base wobble of the issue's realistic instrument: a Gauss-Markov rotation of the base
+#: (1 arcsec, 10 min correlation) about each base axis, and the turntable: 6 deg/s turns with
+#: 1 s ramps (6 deg/s^2), time stamps with 0.3-sample jitter and 1e-5 dropped samples
+WOBBLE = (1.0 * units.ARCSEC, 600.0)
+RAMP_ACCEL = math.radians(6.0)
+
+
+def realistic_scenario(rate_hz: float = 10.0, *, ramps: bool = True, timing: bool = True, jerk: float = 0.0):
+    """The validation scenario on a realistic turntable (ramped or jerk-limited turns) with a
+    time-stamp channel (jitter, dropped samples)."""
+    from ..instrument import Instrument
+    from ..timing import Timing
+    from ..turntable import Turntable
     sc = validation_scenario(rate_hz)
+    tt = Turntable(accel=RAMP_ACCEL, jerk=jerk) if ramps else None
+    tm = Timing(jitter=0.3 / rate_hz, drop_rate=1e-5) if timing else None
+    return sc.with_(instrument=Instrument(turntable=tt, timing=tm))
+
+
+def add_base_wobble(data, sigma: float, tau: float, quantum: float, seed: int):
+    """The data of a base that wobbles (Gauss-Markov rotation ``delta`` of the base, per base
+    axis, drawn per sample: the gyros see ``mat_sb d(delta)``, the accelerometers the tilted
+    gravity ``mat_sb (f_b x delta) dt``), then the gyro increments counted in ``quantum`` with
+    the remainder carried (the pulse count is of the motion the gyro sees)."""
+    from ..processes import quantise
+    from ..rotation import quat_to_mat
+    rng = np.random.default_rng([seed, 4711])
+    n, dt = data.n, data.dt
+    dth, dv = data.dtheta.copy(), data.dv.copy()
+    if sigma > 0:
+        phi = math.exp(-dt / tau)
+        drive = sigma * math.sqrt(1.0 - phi * phi) * rng.standard_normal((n, 3))
+        drive[0] = sigma * rng.standard_normal(3)
+        delta = np.empty((n, 3))
+        acc = np.zeros(3)
+        for k in range(n):                       # a first-order recursion, sample by sample
+            acc = phi * acc + drive[k]
+            delta[k] = acc
+        mat_nb = np.asarray(data.meta["truth"]["mat_nb"], dtype=float)
+        mat_sb = np.transpose(quat_to_mat(data.q_ns), (0, 2, 1)) @ mat_nb
+        f_b = mat_nb.T @ np.array([0.0, 0.0, float(data.meta["truth"]["g"])])
+        step = np.diff(delta, axis=0, prepend=delta[:1])
+        dth += np.einsum("kij,kj->ki", mat_sb, step)
+        dv += np.einsum("kij,kj->ki", mat_sb, np.cross(f_b, delta)) * dt
+    if quantum > 0:
+        quantise(dth, quantum, np.zeros(3))
+    meta = dict(data.meta)
+    meta["base_wobble"] = {"sigma": sigma, "tau": tau, "model": "Gauss-Markov rotation of the base, per axis"}
+    return replace(data, dtheta=dth, dv=dv, meta=meta)
+
+
+def realistic_options(wobble: bool = True, bias_model: str = "gm") -> FitOptions:
+    r = REALISTIC
+    return FitOptions(bias_model=bias_model, gyro_instability=r["gyro_bi_sigma"], gyro_correlation=r["gyro_bi_tau"],
+                      accel_instability=r["accel_bi_sigma"], accel_correlation=r["accel_bi_tau"],
+                      base_wobble=WOBBLE[0] if wobble else None, wobble_correlation=WOBBLE[1] if wobble else None)
+
+
+def realistic_dataset(sc, proc, run: int, *, wobble: bool = True, field_n=None):
+    """(dataset, true errors) of the realistic instrument: the simulator's sensor processes
+    (:data:`REALISTIC`) on the scenario's turntable and timing, the base wobble and the gyro
+    quantum applied after (:func:`add_base_wobble`)."""
+    e = replace(sc.errors.draw(sc.seed, run), **REALISTIC)
+    d = simulate_procedure(sc, proc, replace(e, gyro_quantum=0.0), run=run, field_n=field_n)
+    w = WOBBLE if wobble else (0.0, 1.0)
+    return add_base_wobble(d, w[0], w[1], REALISTIC["gyro_quantum"], 1000 + run), e
+
+
+def realistic_consistency(procedure: str = "dwell-zyy-coil", runs: int = 10, *, rate_hz: float = 0.5,
+                          bias_model: str = "gm", seed: int | None = None, ramps: bool = False,
+                          timing: bool = False, wobble: bool = False) -> Consistency:
+    """NEES per block over ``runs`` datasets of the realistic instrument (:data:`REALISTIC`,
+    simulated by the project's simulator with its sensor processes; with ``ramps``, ``timing``
+    and ``wobble`` the turntable, time stamps and base of :func:`realistic_scenario` and
+    :data:`WOBBLE`), fitted with the Gauss-Markov states (``bias_model="gm"``) or the
+    constant-bias model."""
+    sc = realistic_scenario(rate_hz, ramps=ramps, timing=timing)
     if seed is not None:
         sc = sc.with_(seed=seed)
     proc = load_procedure(procedure)
     field_n = sc.field_n()
-    r = REALISTIC
-    opts = FitOptions(bias_model=bias_model, gyro_instability=r["gyro_bi_sigma"], gyro_correlation=r["gyro_bi_tau"],
-                      accel_instability=r["accel_bi_sigma"], accel_correlation=r["accel_bi_tau"])
+    opts = realistic_options(wobble, bias_model)
 
     def one_run(run):
-        e = replace(sc.errors.draw(sc.seed, run), **r)
-        d = simulate_procedure(sc, proc, e, run=run, field_n=field_n)
+        d, e = realistic_dataset(sc, proc, run, wobble=wobble, field_n=field_n)
         return fit(d, "default", prior=sc.errors, options=opts), e
 
     return _consistency_over(runs, one_run)
