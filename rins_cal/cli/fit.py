@@ -29,7 +29,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="refuse a term determined worse than this fraction of its magnitude (default 1/3)")
     p.add_argument("--bias-model", default="auto", choices=("auto", "constant", "gm"),
                    help="time-varying biases as states of the graph: 'gm' Gauss-Markov states per block, "
-                        "'constant' none, 'auto' (default) where the prior table or the options give an instability")
+                        "'constant' none, 'auto' (default): chosen by the likelihood of the block sums, with the "
+                        "instability's sigma and correlation time from the data (or the options where given)")
     p.add_argument("--gyro-instability", help="gyro bias instability, Gauss-Markov sigma, e.g. '0.002 deg/h'")
     p.add_argument("--gyro-correlation", help="its correlation time, e.g. '1 h'")
     p.add_argument("--accel-instability", help="accelerometer bias instability, e.g. '3 ug'")

@@ -218,6 +218,7 @@ def _document(res, meta, est, corr, joint_names, ab, sab, delta_sig, dataset_pat
         "scheme_attitude_bias": {"scheme": SCHEME_TABLE, "rows": sab},
         "residuals": res.residuals, "noise": res.noise,
         "consistency": res.consistency, "states": res.states, "segmentation": res.segmentation,
+        "bias_model": res.bias_model, "timing": res.timing,
         "fit": {"chi2": res.chi2, "n_obs": res.n_obs, "bic": res.bic},
         "prior": {"source": prior_source, "table": _table_json(res.table)},
         "procedure": meta.get("procedure"),

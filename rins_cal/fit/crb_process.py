@@ -47,7 +47,8 @@ __all__ = ["Processes", "process_cramer_rao", "block_covariance", "gm_interval_c
 
 @dataclass(frozen=True)
 class Processes:
-    """The noise of the data: densities, processes, quanta (SI), base wobble (sigma rad, tau s)."""
+    """The noise of the data: densities (scalars or per axis), processes, quanta (scalars or per
+    axis; a quantum ``q`` has the rounding variance ``q^2 / 12``), base wobble (sigma rad, tau s)."""
 
     gyro_arw: float
     accel_vrw: float
@@ -103,39 +104,53 @@ def _rw_interval_cov(a, b) -> np.ndarray:
     return out
 
 
+def axis_covariances(t_lo, t_hi, count, dt, proc: Processes) -> list:
+    """Covariance (B, B) of the block sums of each sensor axis (gyro x, y, z, accel x, y, z)
+    from the white noise, the Gauss-Markov and random-walk biases and the quantisation
+    (everything but the base wobble, which couples the axes)."""
+    B = len(t_lo)
+    D = np.zeros((B, B + 1))
+    D[np.arange(B), np.arange(B)] = -1.0
+    D[np.arange(B), np.arange(B) + 1] = 1.0
+    out = []
+    for white, gm, rrw, q in ((proc.gyro_arw, proc.gyro_gm, proc.gyro_rrw, proc.gyro_quantum),
+                              (proc.accel_vrw, proc.accel_gm, proc.accel_rrw, proc.accel_quantum)):
+        common = np.zeros((B, B))
+        if gm[0] > 0:
+            common += gm[0] ** 2 * gm_interval_cov(t_lo, t_hi, gm[1])
+        if rrw > 0:
+            common += rrw ** 2 * _rw_interval_cov(t_lo, t_hi)
+        white = np.broadcast_to(np.asarray(white, dtype=float), (3,))
+        q = np.broadcast_to(np.asarray(q, dtype=float), (3,))
+        for i in range(3):
+            c = common + np.diag(white[i] ** 2 * dt * count)
+            if q[i] > 0:
+                c = c + q[i] ** 2 / 12.0 * (D @ D.T)
+            out.append(c)
+    return out
+
+
+def wobble_functionals(t_lo, t_hi, sigma, tau) -> tuple[np.ndarray, np.ndarray]:
+    """Covariances of one axis of a Gauss-Markov base rotation: of its block integrals (B, B)
+    and of its values at the block edges (B + 1, B + 1), and between them (B + 1, B)."""
+    edges = np.append(t_lo, t_hi[-1])
+    k_int = sigma * sigma * gm_interval_cov(t_lo, t_hi, tau)
+    k_cross = sigma * sigma * _gm_point_interval(edges, t_lo, t_hi, tau)
+    k_edge = sigma * sigma * np.exp(-np.abs(edges[:, None] - edges[None, :]) / tau)
+    return k_int, k_edge, k_cross
+
+
 def block_covariance(t_lo, t_hi, count, dt, proc: Processes, mean_sb=None, f_b=None) -> np.ndarray:
     """Covariance (6B, 6B) of the block sums [gyro xyz, accel xyz] block by block."""
     B = len(t_lo)
-    cg = np.zeros((B, B))
-    ca = np.zeros((B, B))
-    cg += np.diag(proc.gyro_arw ** 2 * dt * count)
-    ca += np.diag(proc.accel_vrw ** 2 * dt * count)
-    for c, (s, tau) in ((cg, proc.gyro_gm), (ca, proc.accel_gm)):
-        if s > 0:
-            c += s * s * gm_interval_cov(t_lo, t_hi, tau)
-    for c, k in ((cg, proc.gyro_rrw), (ca, proc.accel_rrw)):
-        if k > 0:
-            c += k * k * _rw_interval_cov(t_lo, t_hi)
-    for c, q in ((cg, proc.gyro_quantum), (ca, proc.accel_quantum)):
-        if q > 0:
-            D = np.zeros((B, B + 1))
-            D[np.arange(B), np.arange(B)] = -1.0
-            D[np.arange(B), np.arange(B) + 1] = 1.0
-            c += q * q / 12.0 * (D @ D.T)
     C = np.zeros((6 * B, 6 * B))
-    for i in range(3):
-        C[i::6, i::6] = cg
-        C[3 + i::6, 3 + i::6] = ca
+    for j, c in enumerate(axis_covariances(t_lo, t_hi, count, dt, proc)):
+        C[j::6, j::6] = c
     s_w, tau_w = proc.wobble
     if s_w > 0:
-        edges = np.append(t_lo, t_hi[-1])
         # functionals of one axis of delta: block integrals (B), then edge values (B + 1)
-        K = np.zeros((2 * B + 1, 2 * B + 1))
-        K[:B, :B] = gm_interval_cov(t_lo, t_hi, tau_w)
-        K[B:, :B] = _gm_point_interval(edges, t_lo, t_hi, tau_w)
-        K[:B, B:] = K[B:, :B].T
-        K[B:, B:] = np.exp(-np.abs(edges[:, None] - edges[None, :]) / tau_w)
-        K *= s_w * s_w
+        k_int, k_edge, k_cross = wobble_functionals(t_lo, t_hi, s_w, tau_w)
+        K = np.block([[k_int, k_cross.T], [k_cross, k_edge]])
         T = np.zeros((6 * B, 3 * (2 * B + 1)))           # block sums <- functionals (axis-major)
         sk = skew(np.asarray(f_b, float))
         for i in range(B):
@@ -181,6 +196,8 @@ def process_cramer_rao(scenario, procedure: Procedure, errors: SensorErrors, mod
     g = float(d.meta["truth"]["g"])
     f_b = mat_nb.T @ np.array([0.0, 0.0, g])
     C = block_covariance(st.t_lo, st.t_hi, st.count.astype(float), d.dt, proc, mean_sb, f_b)
-    cf = sla.cho_factor(C)
-    fisher = J.T @ sla.cho_solve(cf, J) + np.diag(sj.prior_info)
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):      # BLAS threads are slower on a shared machine
+        cf = sla.cho_factor(C)
+        fisher = J.T @ sla.cho_solve(cf, J) + np.diag(sj.prior_info)
     return CramerRao(sj.names, np.linalg.inv(fisher), sj.p)

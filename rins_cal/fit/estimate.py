@@ -124,6 +124,8 @@ class FitResult:
     consistency: dict = field(default_factory=dict)            # see rins_cal.fit.consistency
     states: list = field(default_factory=list)                 # the time-varying states in the graph
     segmentation: list = field(default_factory=list)           # turns found in the data vs the procedure
+    bias_model: dict = field(default_factory=dict)             # how the bias model was chosen (fit.select)
+    timing: dict = field(default_factory=dict)                 # what the time stamps gave (fit.stats.sample_clock)
 
     @property
     def warnings(self) -> list:
@@ -510,11 +512,18 @@ def fit(data, model: str = "default", *, prior: ErrorTable | None = None, option
     one recorded with the dataset, else the paper's). Raises :class:`InputError` for a
     requested term the procedure cannot observe.
     """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):    # small dense algebra: BLAS threads only cost
+        return _fit(data, model, prior, options, source)
+
+
+def _fit(data, model, prior, options, source) -> FitResult:
     from .sanity import check_data
     options = options or FitOptions()
     check_data(data, source)
     rows = segmentation(data, source)
-    stats = reduce_dataset(data, block_time=options.block_time, source=source)
+    wob = (options.base_wobble, options.wobble_correlation or 600.0) if options.base_wobble else None
+    stats = reduce_dataset(data, block_time=options.block_time, source=source, wobble=wob)
     res = fit_stats(stats, model, prior=prior, options=options, source=source)
     res.segmentation = rows
     return res
@@ -540,7 +549,7 @@ def segmentation(data, source=None) -> list:
 
 def fit_stats(stats: BlockStats, model: str = "default", *, prior: ErrorTable | None = None,
               options: FitOptions | None = None, source=None) -> FitResult:
-    options = options or FitOptions()
+    options = replace(options or FitOptions())      # a copy: the bias-model choice is kept on it
     meta = stats.meta
     if prior is None:
         prior, _ = default_prior_table(meta)
@@ -561,9 +570,11 @@ def fit_stats(stats: BlockStats, model: str = "default", *, prior: ErrorTable | 
     if auto:
         spec = _auto_terms(cal, spec, prior, options, nominal, selection)
     if spec.magnetic == "auto":
-        return _select_magnetic(cal, spec, prior, options, nominal, source, selection, explicit=not auto)
-    res = _fit_spec(cal, spec, prior, options, nominal, source)
-    res.selection = selection
+        res = _select_magnetic(cal, spec, prior, options, nominal, source, selection, explicit=not auto)
+    else:
+        res = _fit_spec(cal, spec, prior, options, nominal, source)
+        res.selection = selection
+    res.selection = list(res.selection) + ["bias model (auto): " + t for t in res.bias_model.get("table", [])]
     return res
 
 
@@ -642,8 +653,48 @@ def _select_magnetic(cal, spec, prior, options, nominal, source, notes, explicit
     return res
 
 
+def _auto_bias(options: FitOptions) -> bool:
+    """The bias model is to be chosen from the data (``--bias-model auto`` without instabilities given)."""
+    return (options.bias_model == "auto" and options.gyro_instability is None
+            and options.accel_instability is None)
+
+
 def _fit_spec(cal: CalModel, spec: ModelSpec, prior: ErrorTable, options: FitOptions, nominal,
               source) -> FitResult:
+    """One model; with ``--bias-model auto`` the bias model is chosen from the data (once per
+    :func:`fit_stats`, on the first model fitted; :mod:`rins_cal.fit.select`)."""
+    if not _auto_bias(options):
+        res = _fit_spec_once(cal, spec, prior, options, nominal, source)
+        res.bias_model = {"mode": options.bias_model, "chosen_by": "options"}
+        return res
+    choice = getattr(options, "_bias_choice", None)
+    res = None
+    if choice is None:
+        from .select import choose_bias_model
+        const = replace(options, bias_model="constant")
+        res, pb, values = _fit_spec_once(cal, spec, prior, const, nominal, source, keep=True)
+        wob = (options.base_wobble, options.wobble_correlation or 600.0) if options.base_wobble else None
+        choice = choose_bias_model(pb, values, res.consistency, wob)
+        options._bias_choice = choice
+    gm = {k: choice[k] for k in ("gyro", "accel") if choice[k] is not None}
+    if gm:
+        g, a = gm.get("gyro"), gm.get("accel")
+        opts = replace(options, bias_model="gm", gyro_instability=g[0] if g else 0.0,
+                       gyro_correlation=g[1] if g else None, accel_instability=a[0] if a else 0.0,
+                       accel_correlation=a[1] if a else None)
+        res = _fit_spec_once(cal, spec, prior, opts, nominal, source)
+    elif res is None:
+        res = _fit_spec_once(cal, spec, prior, replace(options, bias_model="constant"), nominal, source)
+    res.bias_model = {"mode": "auto", "chosen_by": "likelihood of the block sums (fit.select)",
+                      "gyro": None if choice["gyro"] is None else {"sigma": choice["gyro"][0], "tau": choice["gyro"][1]},
+                      "accel": None if choice["accel"] is None else {"sigma": choice["accel"][0],
+                                                                     "tau": choice["accel"][1]},
+                      "table": choice["table"]}
+    return res
+
+
+def _fit_spec_once(cal: CalModel, spec: ModelSpec, prior: ErrorTable, options: FitOptions, nominal,
+                   source, keep: bool = False):
     pb = _Problem(cal, spec, prior, options, nominal)
     bad = pb.information_check()
     if bad:
@@ -678,7 +729,9 @@ def _fit_spec(cal: CalModel, spec: ModelSpec, prior: ErrorTable, options: FitOpt
     if cov is None:
         raise InputError("the fit is singular (the information matrix is not positive definite)", source=source,
                          key="--model", fix="estimate fewer terms")
-    return _package(pb, g, result, cov, diagnostics, profile)
+    res = _package(pb, g, result, cov, diagnostics, profile)
+    res.timing = dict(cal.stats.timing)
+    return (res, pb, result) if keep else res
 
 
 def _without_ell(values) -> gtsam.Values:

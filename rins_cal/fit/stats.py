@@ -217,8 +217,12 @@ def sample_clock(data, source=None) -> tuple[np.ndarray, np.ndarray, dict]:
     return t_end, k, summary
 
 
-def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, source=None) -> BlockStats:
-    """Block sums and noise estimates of an :class:`~rins_cal.simulate.ImuData`."""
+def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, source=None,
+                   wobble: tuple | None = None) -> BlockStats:
+    """Block sums and noise estimates of an :class:`~rins_cal.simulate.ImuData`. ``wobble``
+    (sigma rad, tau s): a Gauss-Markov base wobble that the fit models as states; its rate,
+    which the gyros see, is taken out of the gyro noise estimate (it would otherwise be
+    counted twice: as white noise and as the states)."""
     segs = segments_from_meta(data.meta, source)
     dt = data.dt
     n = data.n
@@ -251,7 +255,7 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
         raise InputError("too few samples in the stops to estimate the sensor noise", source=source,
                          fix="record longer stops or a higher sample rate")
     ranges = [(int(a), int(a + c)) for a, c, s in zip(starts, counts, stop) if s]
-    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt)
+    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt, wobble=wobble)
     var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt)
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
@@ -302,7 +306,7 @@ def _is_lattice(v, q) -> bool:
     return bool(np.max(np.abs(k - np.round(k))) < 1e-6)
 
 
-def noise_from_block_lengths(x: np.ndarray, ranges, dt: float):
+def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | None = None):
     """White noise and quantisation of one sensor triad from sums of ``L`` samples.
 
     Inside the stops the differences of adjacent sums of ``L`` samples,
@@ -340,6 +344,11 @@ def noise_from_block_lengths(x: np.ndarray, ranges, dt: float):
     Ls = np.array(lengths, dtype=float)[ok]
     n_ok = cnt[ok]
     msd = ms[ok] / n_ok[:, None]
+    if wobble is not None and wobble[0] > 0:
+        sw, tw = wobble
+        rho = np.exp(-np.array(lengths, dtype=float)[ok] * dt / tw)
+        rho2 = rho * rho
+        msd = np.maximum(msd - (sw * sw * (6.0 - 8.0 * rho + 2.0 * rho2))[:, None], 0.05 * msd)
     quantum = detect_quantum(x)
     s2 = np.zeros(3)
     rq2 = np.zeros(3)
