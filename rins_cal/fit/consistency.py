@@ -111,7 +111,10 @@ def consistency_report(pb, g, values, eg, ea, res) -> dict:
         if n == 0:
             continue
         chi2 = float(np.sum(e[use] ** 2))
-        expect = float(max(np.sum(3.0 - lv[use]), 1.0))
+        used = 0.0
+        if name == "gyro_turns" and getattr(st, "path_edges", None) is not None:
+            used = float(np.sum(st.path_edges[use]))    # what a gyro-read turn path takes (fit.path)
+        expect = float(max(np.sum(3.0 - lv[use]) - used, 1.0))
         half = 3.0 * math.sqrt(2.0 * expect)
         lo, hi = max(0.0, expect - half), expect + half
         ok = lo <= chi2 <= hi

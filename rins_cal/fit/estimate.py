@@ -214,7 +214,10 @@ class _Problem:
         self.log_tau0 = math.log(table.thermal_tau)
         self.thermal = spec.thermal
         st = model.stats
-        self.wg = 1.0 / (st.sigma_gyro[None, :] * np.sqrt(st.count)[:, None])
+        var_g = st.sigma_gyro[None, :] ** 2 * st.count[:, None]
+        if getattr(st, "path_extra", None) is not None:
+            var_g = var_g + st.path_extra            # the encoder's noise in a turn's path
+        self.wg = 1.0 / np.sqrt(var_g)
         self.wa = 1.0 / (st.sigma_accel[None, :] * np.sqrt(st.count)[:, None])
         self.groups = [np.flatnonzero(st.seg == s) for s in np.unique(st.seg)]
         self._gcache = self._gjac = self._acache = self._ajac = None
@@ -882,10 +885,7 @@ def gauss_newton(g: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterat
             if step == 1.0:
                 trial = values.retract(delta)
             else:
-                d = gtsam.VectorValues()
-                for k in delta.keys():
-                    d.insert(k, step * delta.at(k))
-                trial = values.retract(d)
+                trial = values.retract(delta.scale(step))
             e_new = g.error(trial)
             if e_new <= err * (1 + 1e-12) or step < 1e-3:
                 break

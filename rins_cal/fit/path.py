@@ -20,6 +20,13 @@ replaced here by a chain of constant-rate pieces that follows the measured angle
    vertices that stay within ``tolerance`` of it (a coasting phase becomes one piece, a
    ramp many).
 
+What this costs the gyro turn blocks: a path read from the gyros themselves predicts the
+along-axis sum of every block inside a turn from that block's own data, so only the whole
+turn's angle is information; the consistency report takes one degree of freedom off the
+gyro-turn expectation per block edge inside such a turn. A path read from the encoder is
+independent of the gyros but carries the encoder's noise, which the gyro turn blocks get as
+extra variance along the turn axis (the encoder's scatter in the stops).
+
 The result is a :class:`~rins_cal.fit.stats.Segments` table whose turns are those pieces;
 ``parent`` maps each piece back to the segment it came from. The angle measured by the
 gyro carries its noise and quantisation (an arcsec or less); the block model therefore
@@ -116,8 +123,7 @@ def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom):
     gax = getattr(segs, "gimbal_axis", None)
     if encoder is not None and gax is not None and gax[i] in (0, 1) and j0 > 0:
         enc = np.unwrap(encoder[j0 - 1:j1, int(gax[i])])
-        ang = enc[1:] - enc[0]
-        te = t_end[j0:j1]
+        return t_end[j0:j1], enc[1:] - enc[0], "encoder"
     else:
         axis_s = segs.mat_bs0[i].T @ a
         inc = dtheta[j0:j1] @ axis_s - float(a @ w_b) * dt
@@ -132,8 +138,7 @@ def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom):
             inc = full
         else:
             te = t_end[j0:j1]
-        ang = np.cumsum(inc)
-    return te, ang
+        return te, np.cumsum(inc), "gyro"
 
 
 def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.ndarray, *,
@@ -141,11 +146,13 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
                tolerance: float = PATH_TOLERANCE):
     """The segment table with every turn replaced by constant-rate pieces along its measured
     path (see the module docstring). ``t_end`` (n,) end time of each sample (nominal clock),
-    ``w_b`` the Earth rate in the base frame. Returns (Segments, parent (m',), angles (m,))."""
+    ``w_b`` the Earth rate in the base frame. Returns (Segments, parent (m',), angles (m,),
+    the source of each turn's path: "encoder", "gyro" or "constant rate")."""
     from .stats import Segments
     angles = turn_angles(segs)
     k_nominal = np.arange(len(t_end)) if k_nominal is None else k_nominal
     cols = {k: [] for k in ("t0", "duration", "kind", "axis_b", "rate", "mat_bs0", "label", "field_b", "parent")}
+    sources = [""] * len(segs)
 
     def add(t0, d, kind, axis, rate, mat, label, fld, parent):
         for k, v in zip(cols, (t0, d, kind, axis, rate, mat, label, fld, parent)):
@@ -160,13 +167,15 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
         ta, tb, A = float(segs.t0[i]), float(segs.t0[i] + d), float(angles[i])
         meas = _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nominal)
         tt, yy = np.array([ta, tb]), np.array([0.0, A])
+        sources[i] = "constant rate"
         if meas is not None:
-            te, ang = meas
+            te, ang, src = meas
             total = ang[-1]
             inside = (te > ta + 1e-6 * dt) & (te < tb - 1e-6 * dt)
             if abs(total) > 0.5 * abs(A) and np.any(inside):
                 tt = np.concatenate([[ta], te[inside], [tb]])
                 yy = np.concatenate([[0.0], ang[inside] * (A / total), [A]])
+                sources[i] = src
                 tt, yy = _hermite(tt, yy, SUBDIVIDE)
                 keep = _simplify(tt, yy, tolerance)
                 tt, yy = tt[keep], yy[keep]
@@ -179,4 +188,4 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
                    np.array(cols["kind"], dtype=np.int64), np.array(cols["axis_b"], dtype=float).reshape(-1, 3),
                    np.array(cols["rate"], dtype=float), np.array(cols["mat_bs0"], dtype=float).reshape(-1, 3, 3),
                    np.array(cols["label"], dtype=np.int64), np.array(cols["field_b"], dtype=float).reshape(-1, 3))
-    return out, np.array(cols["parent"], dtype=np.int64), angles
+    return out, np.array(cols["parent"], dtype=np.int64), angles, sources

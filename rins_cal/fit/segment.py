@@ -5,14 +5,16 @@ A turn is where the angular rate, averaged over half a second (so that quantisat
 noise average out), exceeds ``threshold`` (default 1e-3 rad/s, 0.06 deg/s: 14 times the
 Earth rate, far below any turntable's cruise rate), in the gyro signal or, where the log
 has the gimbal encoders, in their angles. Times come from the time stamps where the log
-has them (dropped samples do not shift them). Nothing assumes a rate profile: the
+has them (dropped samples do not shift them, and a dropped sample inside a turn counts
+with the mean rotation of its neighbours). Nothing assumes a rate profile: the
 turn's rotation is the sum of its angular increments (whatever the ramps), less the
 Earth rate over its duration; its axis is mapped into the base frame through the IMU
 attitude before the turn that the procedure gives.
 
 Matching (in order; every mismatch is refused with an :class:`InputError` naming the turn):
 the number of turns; each turn's axis within ``axis_tol`` (5 deg) of the procedure's base
-axis; its signed angle within ``angle_tol`` (1 deg); each stop at least ``stop_fraction``
+axis; its signed angle within ``angle_tol`` (1 deg; plus the rotation filled in for samples
+dropped inside the turn); each stop at least ``stop_fraction``
 (90 %) of the procedure's stop duration; the detected times within ``time_tol`` of the
 segment table's, when the dataset has one.
 """
@@ -35,6 +37,7 @@ class Detected:
     start: float        # s
     end: float          # s
     rotation_s: np.ndarray   # (3,) rad, IMU frame
+    missing: float = 0.0     # rad, rotation filled in for dropped samples (its uncertainty)
 
 
 def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, window: float = 0.5,
@@ -72,11 +75,19 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
             merged[-1][1] = b
         else:
             merged.append([a, b])
+    # dropped samples (gaps in the stamps): their rotation is the mean of their neighbours'
+    miss = np.zeros(n)
+    miss[1:] = np.maximum(np.round(np.diff(t_end) / dt) - 1.0, 0.0)
     out = []
     for a, b in merged:
         a0, b0 = max(0, a - w), min(n, b + w)
         rot = cs[b0] - cs[a0]
-        out.append(Detected(float(t_end[a0] - dt), float(t_end[b0 - 1]), rot))
+        filled = 0.0
+        for k in np.flatnonzero(miss[a0 + 1:b0]) + a0 + 1:
+            fill = miss[k] * 0.5 * (dtheta[k - 1] + dtheta[k])
+            rot = rot + fill
+            filled += float(np.linalg.norm(fill))
+        out.append(Detected(float(t_end[a0] - dt), float(t_end[b0 - 1]), rot, filled))
     return out
 
 
@@ -117,7 +128,7 @@ def match_procedure(detected: list[Detected], procedure: Procedure, *, segments:
             raise InputError(f"turn {k + 1} (t = {d.start:.1f} s) is about a wrong axis: "
                              f"{row['axis_error_deg']:.1f} deg from the procedure's base axis {step.axis}",
                              source=source, key=f"procedure.steps[{i}]", fix="check the procedure and the axis mapping")
-        if abs(signed - step.angle) > angle_tol:
+        if abs(signed - step.angle) > angle_tol + d.missing:
             raise InputError(f"turn {k + 1} (t = {d.start:.1f} s) turned {math.degrees(signed):+.2f} deg about "
                              f"{step.axis}, the procedure says {math.degrees(step.angle):+g} deg", source=source,
                              key=f"procedure.steps[{i}]", fix="check the procedure, the gyro units and the axis mapping")

@@ -259,9 +259,43 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt)
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
-    path, parent, angles = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"])
-    return BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
-                      rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
+    path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"])
+    st = BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
+                    rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
+    st.path_source = sources
+    st.path_edges, st.path_extra = _path_edges(st, sources, data, ranges)
+    return st
+
+
+def _path_edges(st, sources, data, ranges):
+    """Per block: how many of its edges lie inside a turn whose path came from the gyros (the
+    degrees of freedom the path takes from the gyro turn blocks), and the variance (B, 3) the
+    encoder's noise adds to the gyro turn blocks along the turn axis."""
+    B = len(st.start)
+    n_edge = np.zeros(B, dtype=np.int64)
+    extra = np.zeros((B, 3))
+    segs = st.segments
+    lo, hi = st.t_lo, st.t_hi
+    enc = getattr(data, "encoder", None)
+    var_e = None
+    if enc is not None and ranges:
+        e = np.unwrap(np.asarray(enc, dtype=float), axis=0)
+        var_e = np.mean([np.var(e[a:b], axis=0) for a, b in ranges], axis=0)       # (2,) in the stops
+    for i in np.flatnonzero(segs.kind == 1):
+        if not sources or sources[i] not in ("gyro", "encoder"):
+            continue
+        ta, tb = segs.t0[i], segs.t0[i] + segs.duration[i]
+        tol = 1e-6 * st.dt
+        for b in range(B):
+            inner = int(ta + tol < lo[b] < tb - tol) + int(ta + tol < hi[b] < tb - tol)
+            if not inner:
+                continue
+            if sources[i] == "gyro":
+                n_edge[b] += int(ta + tol < hi[b] < tb - tol)      # each inner edge once
+            elif var_e is not None and segs.gimbal_axis is not None:
+                ax = np.abs(segs.mat_bs0[i].T @ segs.axis_b[i])
+                extra[b, int(np.argmax(ax))] += inner * float(var_e[int(segs.gimbal_axis[i])])
+    return n_edge, extra
 
 
 def _turn_paths(data, segs, t_end, k_nom, quantum):
@@ -269,7 +303,7 @@ def _turn_paths(data, segs, t_end, k_nom, quantum):
     from .. import earth
     from .path import PATH_TOLERANCE, turn_paths
     if not np.any(segs.kind == 1):
-        return None, None, np.zeros(len(segs))
+        return None, None, np.zeros(len(segs)), []
     site = data.meta.get("site") or {}
     w_n = earth.earth_rate_n(float(site.get("lat", 0.0)))
     mat_nb = np.array(data.meta.get("base_nominal", np.eye(3)), dtype=float)
