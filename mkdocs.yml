@@ -14,6 +14,7 @@ nav:
       - Budget of a realistic RINS: realistic-instrument.md
       - Allan analysis: allan.md
   - Calibration: calibration.md
+  - Calibration on realistic data, measured: realistic-calibration.md
   - Calibrate your RINS (tutorial): calibrate-your-rins.md
   - Procedure design: procedure-design.md
   - Alignment: alignment.md

@@ -100,7 +100,20 @@ def test_custom_factor_jacobians_are_numerical(tilted, states):
         values.insert(k, rng.standard_normal(3))
     assert bool(pb.states.keys()) == states
     graph = pb.graph()
-    for i in range(graph.size()):
+    # every kind of factor, not every factor: the block factors of each kind of block (a stop,
+    # a turn, one straddling a segment boundary; the first and the last) for both sensors, and
+    # every factor after the block factors (process chains, priors). All blocks of one kind run
+    # the same code; a numerical Jacobian of all of them cost 100 s.
+    st = pb.model.stats
+    B = pb.model.n_blocks
+    kinds = [np.flatnonzero(st.is_stop), np.flatnonzero((st.segments.kind[st.seg] == 1) & st.pure),
+             np.flatnonzero(~st.pure)]
+    assert all(k.size for k in kinds)
+    pick = {0, 1, B - 2, B - 1}
+    for k in kinds:
+        pick |= set(rng.choice(k, size=min(3, k.size), replace=False).tolist())
+    chosen = [f for b in sorted(pick) for f in (2 * b, 2 * b + 1)] + list(range(2 * B, graph.size()))
+    for i in chosen:
         f = graph.at(i)
         if not hasattr(f, "whitenedError"):        # the linear process factors: exact by construction
             continue
