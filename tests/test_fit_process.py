@@ -105,7 +105,7 @@ def test_turns_of_any_rate_profile(short, jerk):
     assert bad.warnings
 
 
-def test_jitter_and_dropped_samples(short):
+def test_jitter_and_dropped_samples(short, tmp_path, capsys):
     sc = validation_scenario(2.0)
     sc = sc.with_(instrument=Instrument(timing=Timing(jitter=0.3 / 2.0, drop_rate=2e-3)))
     e = sc.errors.draw(sc.seed, 5)
@@ -114,6 +114,16 @@ def test_jitter_and_dropped_samples(short):
     assert n_drop > 10
     res = fit(d, "default", prior=sc.errors)
     assert res.timing["dropped"] == n_drop
+    # the command line reports the clock, the bias model, and stores both
+    from rins_cal.cli import main
+    from rins_cal.dataset import write_dataset
+    path = write_dataset(tmp_path / "jitter.npz", d)
+    assert main(["fit", str(path), "-o", str(tmp_path / "c.json")]) == 0
+    out = capsys.readouterr().out
+    assert f"{n_drop} dropped" in out and "bias model (auto): constant biases" in out
+    import json
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert doc["timing"]["dropped"] == n_drop and doc["bias_model"]["mode"] == "auto"
     assert all(v["ok"] for v in res.consistency["groups"].values())
     a = np.linalg.pinv(res.E) @ to_vector(e)
     assert np.max(np.abs((res.estimate - a) / res.sigma)) < 4.5

@@ -69,9 +69,11 @@ def test_default_procedure_accuracy_monte_carlo():
 
 @pytest.mark.slow
 def test_consistency_on_the_realistic_instrument_over_50_datasets():
-    """Issue 9: NEES / dimension of every group within [0.7, 1.4] with the Gauss-Markov states
-    on the simulator's realistic sensor processes (validate.REALISTIC)."""
+    """Issue 9: NEES / dimension of every group within [0.7, 1.4] with the Gauss-Markov and
+    wobble states on the simulator's realistic sensor processes (validate.REALISTIC), a
+    wobbling base and time stamps with jitter and dropped samples: the setup of
+    docs/realistic-calibration.md (python -m rins_cal.fit.realistic_doc), about 10 min."""
     from rins_cal.fit.validate import realistic_consistency
-    c = realistic_consistency("dwell-zyy-coil", 50, rate_hz=0.5, seed=31)
+    c = realistic_consistency("dwell-zyy-coil", 50, rate_hz=1.0, seed=31, timing=True, wobble=True)
     for block, (nees, dim) in c.nees.items():
         assert 0.7 <= nees / dim <= 1.4, (block, nees / dim)

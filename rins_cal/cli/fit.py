@@ -163,6 +163,10 @@ def _report(res, cal, doc, truth, data) -> str:
         from ..fit.segment import format_match
         lines += ["", f"segmentation: {len(res.segmentation)} turns found in the gyro signal, matched to the procedure",
                   format_match(res.segmentation), ""]
+    if res.timing:
+        t = res.timing
+        lines.append(f"time stamps: {t['samples']} samples on the sample clock, {t['dropped']} dropped, jitter "
+                     f"{t['jitter_rms'] * 1e3:.3g} ms rms")
     for st in res.states:
         lines.append(f"state: {st}")
     c = res.consistency

@@ -121,9 +121,11 @@ def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom):
         return None
     a = segs.axis_b[i]
     gax = getattr(segs, "gimbal_axis", None)
-    if encoder is not None and gax is not None and gax[i] in (0, 1) and j0 > 0:
-        enc = np.unwrap(encoder[j0 - 1:j1, int(gax[i])])
-        return t_end[j0:j1], enc[1:] - enc[0], "encoder"
+    if encoder is not None and j0 > 0:
+        enc = np.unwrap(np.asarray(encoder[j0 - 1:j1], dtype=float), axis=0)
+        # the gimbal that turns: as the segment table says, else the channel that moved most
+        ch = int(gax[i]) if gax is not None and gax[i] in (0, 1) else int(np.argmax(np.abs(enc[-1] - enc[0])))
+        return t_end[j0:j1], enc[1:, ch] - enc[0, ch], "encoder"
     else:
         axis_s = segs.mat_bs0[i].T @ a
         inc = dtheta[j0:j1] @ axis_s - float(a @ w_b) * dt

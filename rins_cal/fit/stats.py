@@ -292,9 +292,9 @@ def _path_edges(st, sources, data, ranges):
                 continue
             if sources[i] == "gyro":
                 n_edge[b] += int(ta + tol < hi[b] < tb - tol)      # each inner edge once
-            elif var_e is not None and segs.gimbal_axis is not None:
+            elif var_e is not None:
                 ax = np.abs(segs.mat_bs0[i].T @ segs.axis_b[i])
-                extra[b, int(np.argmax(ax))] += inner * float(var_e[int(segs.gimbal_axis[i])])
+                extra[b, int(np.argmax(ax))] += inner * float(np.max(var_e))
     return n_edge, extra
 
 
