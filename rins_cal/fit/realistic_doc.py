@@ -145,7 +145,14 @@ def _markdown(args) -> str:
               f"{c['bias_mean_sigma']:.5f} | 0.001 (10 % of the thermal-gradient magnitude) |",
               f"| per-attitude bias, worst attitude and gyro [deg/h] | {c['bias_max_rms_error']:.5f} | | 0.001 |",
               f"| magnetic sensitivity (9 entries) [deg/h/G] | {c['magnetic_rms_error']:.5f} | "
-              f"{c['magnetic_mean_sigma']:.5f} | 0.0005 (10 % of the magnetic magnitude) |", ""]
+              f"{c['magnetic_mean_sigma']:.5f} | 0.0005 (10 % of the magnetic magnitude) |", "",
+              "So on realistic data the magnetic sensitivity "
+              + ("still meets" if c["magnetic_rms_error"] < 0.0005 else "no longer meets")
+              + " the idealised validation's 10 % limit, and the per-attitude biases "
+              + ("still meet it" if c["bias_max_rms_error"] < 0.001 else
+                 f"do not: the bias instability itself (the states spread the {r['gyro_bi_sigma'] / units.DEG_PER_H:g}"
+                 " deg/h process over the record) sets their error, and the reported sigma follows it (ratio "
+                 f"{c['bias_rms_error'] / c['bias_mean_sigma']:.2f})") + ".", ""]
     if args.auto:
         lines += ["## The bias model `--bias-model auto` chooses", "",
                   "| run | data | choice |", "|---|---|---|"]
