@@ -112,8 +112,11 @@ def consistency_report(pb, g, values, eg, ea, res) -> dict:
             continue
         chi2 = float(np.sum(e[use] ** 2))
         used = 0.0
-        if name == "gyro_turns" and getattr(st, "path_edges", None) is not None:
-            used = float(np.sum(st.path_edges[use]))    # what a gyro-read turn path takes (fit.path)
+        edge_states = pb.states.quant_gyro is not None or bool(pb.states.wobble)
+        if name == "gyro_turns" and getattr(st, "path_edges", None) is not None and not edge_states:
+            # what a gyro-read turn path takes (fit.path); where the graph has states at the
+            # block edges (quantisation remainders, wobble) their leverage already holds it
+            used = float(np.sum(st.path_edges[use]))
         expect = float(max(np.sum(3.0 - lv[use]) - used, 1.0))
         half = 3.0 * math.sqrt(2.0 * expect)
         lo, hi = max(0.0, expect - half), expect + half

@@ -23,7 +23,8 @@ replaced here by a chain of constant-rate pieces that follows the measured angle
 What this costs the gyro turn blocks: a path read from the gyros themselves predicts the
 along-axis sum of every block inside a turn from that block's own data, so only the whole
 turn's angle is information; the consistency report takes one degree of freedom off the
-gyro-turn expectation per block edge inside such a turn. A path read from the encoder is
+gyro-turn expectation per block edge inside such a turn (unless the graph has states at the
+block edges, quantisation remainders or wobble, whose leverage already holds it). A path read from the encoder is
 independent of the gyros but carries the encoder's noise, which the gyro turn blocks get as
 extra variance along the turn axis (the encoder's scatter in the stops).
 
