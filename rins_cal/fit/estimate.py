@@ -617,10 +617,13 @@ def _select_magnetic(cal, spec, prior, options, nominal, source, notes, explicit
     keeps accounting for what the structure leaves out."""
     fits = []
     refused = []
+    # the candidates are restricted on purpose: the bias model is chosen on the final fit only
+    # (a restricted structure's residuals would pass for bias instability)
+    cand_opts = replace(options, bias_model="constant") if _auto_bias(options) else options
     for structure in _MAG_CANDIDATES:
         restricted = replace(prior, magnetic_model=structure)
         try:
-            fits.append(_fit_spec(cal, spec.with_magnetic(structure), restricted, options, nominal, source))
+            fits.append(_fit_spec(cal, spec.with_magnetic(structure), restricted, cand_opts, nominal, source))
         except InputError as exc:
             if "not observable" not in exc.message:
                 raise
