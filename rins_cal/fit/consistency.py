@@ -111,7 +111,13 @@ def consistency_report(pb, g, values, eg, ea, res) -> dict:
         if n == 0:
             continue
         chi2 = float(np.sum(e[use] ** 2))
-        expect = float(max(np.sum(3.0 - lv[use]), 1.0))
+        used = 0.0
+        edge_states = pb.states.quant_gyro is not None or bool(pb.states.wobble)
+        if name == "gyro_turns" and getattr(st, "path_edges", None) is not None and not edge_states:
+            # what a gyro-read turn path takes (fit.path); where the graph has states at the
+            # block edges (quantisation remainders, wobble) their leverage already holds it
+            used = float(np.sum(st.path_edges[use]))
+        expect = float(max(np.sum(3.0 - lv[use]) - used, 1.0))
         half = 3.0 * math.sqrt(2.0 * expect)
         lo, hi = max(0.0, expect - half), expect + half
         ok = lo <= chi2 <= hi
@@ -154,7 +160,8 @@ def consistency_report(pb, g, values, eg, ea, res) -> dict:
         ang = float(axis_s @ r)
         sig = float(math.sqrt(np.sum((sig_blk[blk] * axis_s) ** 2)))
         turns.append({"segment": int(s_idx), "t0": float(segs.t0[s_idx]),
-                      "angle": float(segs.rate[s_idx] * segs.duration[s_idx]),
+                      "angle": float(st.turn_angle[s_idx] if st.turn_angle is not None
+                                     else segs.rate[s_idx] * segs.duration[s_idx]),
                       "residual": -ang, "residual_arcsec": -ang / units.ARCSEC, "z": -ang / sig if sig > 0 else 0.0})
     bad = [t for t in turns if abs(t["z"]) > 5.0]
     if bad:
