@@ -1,6 +1,7 @@
 """Monte Carlo confirmation of a design (slow): simulate the designed and the shipped
 procedure for many IMUs, fit each dataset with ``rins_cal.fit``, compensate, and compare the
 spread of the after-calibration mission error with the design's prediction."""
+import json
 import math
 import os
 
@@ -16,24 +17,28 @@ from rins_cal.sensors import PARAM_BLOCKS, to_vector
 
 RUNS = int(os.environ.get("RINS_DESIGN_MC_RUNS", "50"))
 HOURS = 10.0          # mission length of the check (the moment matrix of a shorter mission is quick)
+#: where the per-IMU results go (JSON), for docs/procedure-design.md (python -m rins_cal.fit.design_doc reads it)
+OUT = os.environ.get("RINS_DESIGN_MC_OUT")
 
 
 def _mission_ms(procedure, sc, mm, runs, seed=7):
     """Per-IMU mean square after the fit's compensation: theta_res^T M theta_res plus the
     first-order effect of the fitted T_th (as rins_cal.fit.after); the initial attitude is
-    the mission alignment's, not the calibration's, and is left out."""
-    out = []
+    the mission alignment's, not the calibration's, and is left out. IMU k has the error
+    draw k and the noise stream k (the same IMUs for every procedure: a paired comparison)."""
+    out, tau_sig = [], []
     tb = PARAM_BLOCKS["thermal"]
     for k in range(runs):
         truth = sc.errors.draw(seed, k)
-        data = simulate_procedure(sc, procedure, truth)
+        data = simulate_procedure(sc, procedure, truth, run=k)
         res = fit(data)
         r = to_vector(truth) - res.theta
         r[PARAM_BLOCKS["init_att"]] = 0.0
         g = to_vector(truth)[tb]
         dl = math.log(res.tau / truth.thermal_tau)
         out.append(float(r @ mm.M @ r) + dl * dl * float(g @ mm.M_ell @ g))
-    return np.array(out)
+        tau_sig.append(bool(getattr(res, "tau_estimated", True)))
+    return np.array(out), tau_sig
 
 
 @pytest.mark.slow
@@ -51,19 +56,39 @@ def test_designed_procedure_beats_the_shipped_one_in_monte_carlo():
         dz = D.Design(p.estimate)
         cr = D.make_criterion(dz, "mission", hours=HOURS)
         pred[name] = cr.value(D._inv(dz.info(D.structure_of(p)))) - mm.white
-    ms_d = _mission_ms(designed, sc, mm, RUNS)
-    ms_s = _mission_ms(scaled, sc, mm, RUNS)
+    ms_d, tau_d = _mission_ms(designed, sc, mm, RUNS)
+    ms_s, tau_s = _mission_ms(scaled, sc, mm, RUNS)
+    diff = ms_s - ms_d                                   # paired: the same IMUs
+    se_diff = diff.std(ddof=1) / math.sqrt(RUNS)
+    se = {n: ms.std(ddof=1) / math.sqrt(RUNS) for n, ms in (("designed", ms_d), ("shipped", ms_s))}
+    nm = units.NM
+    summary = {"runs": RUNS, "procedure_hours": hours, "mission_hours": HOURS, "seed": 7,
+               "trms_nm": {"designed": math.sqrt(ms_d.mean()) / nm, "shipped": math.sqrt(ms_s.mean()) / nm},
+               "bound_nm": {k: math.sqrt(v) / nm for k, v in pred.items()},
+               "mean_square_nm2": {"designed": ms_d.mean() / nm ** 2, "shipped": ms_s.mean() / nm ** 2},
+               "se_nm2": {k: v / nm ** 2 for k, v in se.items()},
+               "paired_gain_nm2": diff.mean() / nm ** 2, "paired_gain_se_nm2": se_diff / nm ** 2,
+               "paired_z": diff.mean() / se_diff if se_diff > 0 else float("inf"),
+               "designed_better_fraction": float(np.mean(diff > 0)),
+               "per_imu_ms_nm2": {"designed": (ms_d / nm ** 2).tolist(), "shipped": (ms_s / nm ** 2).tolist()},
+               "tau_estimated": {"designed": tau_d, "shipped": tau_s}}
+    if OUT:
+        with open(OUT, "w") as f:
+            json.dump(summary, f, indent=1)
     print(f"\n{RUNS} IMUs, {hours:.2f} h procedures, {HOURS:g} h mission TRMS after calibration [nm]: "
-          f"designed {math.sqrt(ms_d.mean()) / units.NM:.4f} (bound {math.sqrt(pred['designed']) / units.NM:.4f}), "
-          f"shipped {math.sqrt(ms_s.mean()) / units.NM:.4f} (bound {math.sqrt(pred['shipped']) / units.NM:.4f})")
-    # the gain is real: the designed procedure's after-calibration error spread is smaller
-    assert ms_d.mean() < ms_s.mean()
+          f"designed {summary['trms_nm']['designed']:.4f} (bound {summary['bound_nm']['designed']:.4f}), "
+          f"shipped {summary['trms_nm']['shipped']:.4f} (bound {summary['bound_nm']['shipped']:.4f}); "
+          f"paired gain in mean square {summary['paired_gain_nm2']:.4g} +- {summary['paired_gain_se_nm2']:.2g} nm^2 "
+          f"(z = {summary['paired_z']:.2f})")
+    # the gain is real: on the same IMUs the designed procedure's after-calibration mean
+    # square is smaller, by more than twice the standard error of the paired difference
+    # (one-sided, ~2.3 % false-pass probability if there were no gain)
+    assert diff.mean() > 2.0 * se_diff, summary["paired_gain_nm2"]
     # and the fit does not do worse than its bound (within the sampling error of RUNS IMUs). The
     # bound counts the uncertainty of a fitted T_th; where the fit holds T_th at its prior (sigma
     # above 20 %), the prior *is* the truth in these simulations, so the Monte Carlo may fall below
     for name, ms in (("designed", ms_d), ("shipped", ms_s)):
-        se = ms.std(ddof=1) / math.sqrt(len(ms))
-        assert ms.mean() < pred[name] * 1.15 + 3 * se, (name, ms.mean(), pred[name], se, hours)
+        assert ms.mean() < pred[name] * 1.15 + 3 * se[name], (name, ms.mean(), pred[name], se[name], hours)
 
 
 @pytest.mark.slow
