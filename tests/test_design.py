@@ -158,6 +158,9 @@ def test_cli_design_prints_the_bound_and_refuses_bad_input(capsys, tmp_path):
     err = capsys.readouterr().err
     assert "bogus" in err and "gyro_bias" in err and "hours" not in err.split("bogus")[0]
     assert main(["design", "jo2023-16-long", "--optimise", "--hours", "1"]) == 2
+    assert main(["design", "jo2023-16-long", "--alignment", "0"]) == 2
+    assert main(["design", "jo2023-16-long", "--alignment", "1", "--criterion", "A"]) == 2
+    assert "mission criterion" in capsys.readouterr().err
     assert main(["design", "--sequence", "--coil-max", "0"]) == 2
     assert main(["design", "--sequence", "--attitudes", "N E -U; U N -E", "--hours", "4"]) == 2
     assert "cannot reach" in capsys.readouterr().err
@@ -173,3 +176,58 @@ def test_cli_design_prints_the_bound_and_refuses_bad_input(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "cumulative" not in out and "total 11.47 h" in out
     assert load_procedure(out_file).n_stops == 17
+
+
+def test_alignment_map_balances_the_error_equations_of_the_budget_engine():
+    """The initial attitude the alignment leaves (alignment_map) cancels, at the start of a
+    static mission without rotation, the attitude rate and the velocity error that each
+    residual bias drives in the budget engine: the equations the alignment balances."""
+    from rins_cal.linear import LinearEngine
+    from rins_cal.scenario import load_scenario
+    from rins_cal.sensors import PARAM_BLOCKS
+    sc = load_scenario("jo2023")
+    A = D.alignment_map(sc, "none")
+    eng = LinearEngine(sc, scheme="none", duration=20 * units.MINUTE, output_step=60.0)
+    S = eng.sensitivity(sc.errors.thermal_tau).state           # (m, 7, 45)
+    ia = PARAM_BLOCKS["init_att"]
+    k10 = int(np.argmin(abs(eng.t - 10 * units.MINUTE)))
+    checks = [(PARAM_BLOCKS["accel_bias"].start + i, slice(3, 5)) for i in range(2)]
+    checks += [(PARAM_BLOCKS["gyro_bias"].start + i, slice(0, 1)) for i in range(3)
+               if abs(A[2, PARAM_BLOCKS["gyro_bias"].start + i]) > 0]       # the east gyro: phi_E
+    assert len(checks) == 3
+    for k, rows in checks:
+        alone = S[k10, rows, k]
+        aligned = alone + S[k10, rows][:, ia] @ A[:, k]
+        assert np.linalg.norm(aligned) < 0.02 * np.linalg.norm(alone), (k, alone, aligned)
+
+
+def test_after_alignment_criterion_is_the_budget_engine_after_alignment():
+    """For a fixed design, the criterion with the alignment is the budget's exact
+    covariance 'all' row after calibration and alignment (rins_cal.budget.run_budget with
+    the residual covariance J R J^T + N_align as its after-covariance), plus the T_th term
+    the 45-parameter budget does not carry."""
+    from rins_cal.budget import run_budget
+    from rins_cal.sensors import PARAM_BLOCKS
+    p = _small()
+    dz = D.Design(p.estimate)
+    cr = D.make_criterion(dz, "mission", hours=MISSION_H, alignment_hours=1.0)
+    cr0 = D.make_criterion(dz, "mission", hours=MISSION_H)
+    P = np.linalg.inv(dz.info(D.structure_of(p)))
+    c = dz.coords
+    T45 = c.T[:45]
+    E, N = T45[:, c.est], T45[:, c.nui]
+    L = -P[np.ix_(c.est, c.nui)]
+    K = N - E @ L
+    R = K @ K.T + E @ (P[np.ix_(c.est, c.est)] - L @ L.T) @ E.T
+    ia = PARAM_BLOCKS["init_att"]
+    J = np.eye(45)
+    J[ia, :] = D.alignment_map(dz.scenario)
+    R_al = J @ R @ J.T
+    R_al[ia, ia] += D.alignment_noise(dz.scenario, 1.0)
+    sc = dz.scenario.with_(duration=MISSION_H * units.HOUR)
+    b = run_budget(sc, sources=["all"], runs=2, after_cov=R_al)
+    tau_term = cr.W[c.ell, c.ell] * P[c.ell, c.ell]
+    assert cr.value(P) - tau_term == pytest.approx(b.row("all", "after").trms_cov ** 2, rel=2e-3)
+    # the alignment changes the figure (heading from the residual east gyro bias and noise)
+    assert cr.value(P) != pytest.approx(cr0.value(P), rel=1e-4)
+    assert "alignment" in cr.label

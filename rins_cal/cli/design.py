@@ -32,6 +32,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--extra-trms", type=float, default=0.0,
                    help="an additive TRMS, nm, of sources outside the calibration model (e.g. repeatability), "
                         "added in quadrature")
+    p.add_argument("--alignment", type=float, metavar="HOURS",
+                   help="mission criterion after calibration *and* a static fine alignment of HOURS in the "
+                        "mission's start attitude (the residual east gyro error limits heading, the accelerometer "
+                        "errors tilt); default: after calibration, initial attitude exact")
     p.add_argument("--optimise", action="store_true", help="optimise the stop durations of the first procedure")
     p.add_argument("--sequence", action="store_true",
                    help="design the attitude sequence (and coil settings); procedures given compete as seeds")
@@ -108,6 +112,12 @@ def run(args) -> int:
     if args.coil_max is not None and not (args.coil_max > 0 and math.isfinite(args.coil_max)):
         raise InputError(f"--coil-max must be positive, got {args.coil_max}", key="--coil-max",
                          fix="give the largest coil field per axis in gauss, e.g. --coil-max 2")
+    if args.alignment is not None and not (args.alignment > 0 and math.isfinite(args.alignment)):
+        raise InputError(f"--alignment must be positive, got {args.alignment}", key="--alignment",
+                         fix="give the fine alignment's duration in hours, e.g. --alignment 1")
+    if args.alignment is not None and args.criterion != "mission":
+        raise InputError(f"--alignment applies to the mission criterion, not --criterion {args.criterion}",
+                         key="--alignment", fix="drop --alignment or use --criterion mission")
     if args.extra_trms < 0:
         raise InputError(f"--extra-trms must be >= 0, got {args.extra_trms}", key="--extra-trms")
     if not args.procedures and not args.sequence:
@@ -119,11 +129,11 @@ def run(args) -> int:
     procs = [load_procedure(p) for p in args.procedures]
     terms = tuple(t.strip() for t in args.terms.split(",") if t.strip()) if args.terms else None
     extra_ms = (args.extra_trms * units.NM) ** 2
-    kw = dict(kind=args.criterion, terms=terms, scheme=args.scheme, extra_ms=extra_ms)
+    kw = dict(kind=args.criterion, terms=terms, scheme=args.scheme, extra_ms=extra_ms, alignment_hours=args.alignment)
 
     def crit_for(dz):
         return make_criterion(dz, args.criterion, terms, scheme=args.scheme, extra_ms=extra_ms,
-                              progress=Progress("budget engine: mission moment matrix"))
+                              alignment_hours=args.alignment, progress=Progress("budget engine: mission moment matrix"))
 
     rows = []
     crit = None

@@ -52,14 +52,15 @@ from ..procedure import Move, Procedure, Stop, format_attitude
 from ..rotation import AXES, axis_rotation, skew
 from ..scenario import load_scenario
 from ..scheme import _snap, load_scheme
-from ..sensors import CATHODE_LAYOUTS, PARAM_BLOCKS, SensorErrors, prior_covariance, to_vector
+from ..sensors import (CATHODE_LAYOUTS, PARAM_BLOCKS, SensorErrors, prior_covariance, repeatability_covariance,
+                       to_vector)
 from .design_info import N_COL, SiteDesign, coordinates, segment_functions
 from .estimate import DEFAULT_MAGNITUDE, SCHEME_TABLE, FitOptions, _nonsingular_prior, bias_map
 from .terms import build_basis, parse_model
 
 __all__ = ["design_truth", "Bound", "bound", "criterion", "Design", "Criterion", "optimise_durations",
            "DesignResult", "stop_groups", "with_durations", "procedure_toml", "step_list", "design_sequence",
-           "reachable_attitudes", "mission_moments", "CRITERIA"]
+           "reachable_attitudes", "mission_moments", "alignment_map", "alignment_noise", "CRITERIA"]
 
 CRITERIA = ("mission", "A", "D", "bias")
 _EXACT_HESSIAN_MAX = 2  # variables up to which IPOPT gets the exact Hessian (its AD build grows with them)
@@ -170,18 +171,19 @@ class Design:
     def theta_info(self, st: Structure, durations=None, coils=None) -> np.ndarray:
         d = st.durations if durations is None else durations
         cl = st.coils if coils is None else coils
-        lam, dlam = st.lam0, np.zeros((3, 3))
-        total = np.zeros((N_COL, N_COL))
+        import casadi as ca
+        lam, dlam = ca.DM(st.lam0), ca.DM.zeros(3, 3)
+        total = ca.DM.zeros(N_COL, N_COL)
         k = 0
-        for seg in st.segments:
+        for seg in st.segments:       # (summed as CasADi matrices: one conversion at the end)
             if seg.kind == 0:
                 out = self.stop_fn(seg.R, cl[k], d[k], lam, dlam, self.ell)
                 k += 1
             else:
                 out = self.turn_fn(seg.F0, seg.F1, seg.F2, seg.gim, seg.rate, seg.h, lam, dlam, self.ell)
-            total += out[0].full()
-            lam, dlam = out[1].full(), out[2].full()
-        return total
+            total = total + out[0]
+            lam, dlam = out[1], out[2]
+        return total.full()
 
     def info(self, st: Structure, durations=None, coils=None) -> np.ndarray:
         T = self.coords.T
@@ -331,6 +333,50 @@ def mission_moments(scenario=None, scheme: str | None = None, hours: float = 100
     return mm
 
 
+def alignment_map(scenario=None, scheme: str | None = None) -> np.ndarray:
+    """``A`` (3, 45): the initial attitude error (phi_E, phi_N, phi_U, rad) that a static
+    fine alignment in the mission's start attitude leaves per unit of each residual
+    parameter. The alignment cannot tell a constant sensor error from an attitude error:
+    it settles where the navigation-frame errors are balanced (:func:`alignment.analytic.static_limits`,
+    SPEC: phi_E = -nab_N / g, phi_N = nab_E / g, phi_U = -eps_E / (W cos L) + tan L nab_E / g),
+    with ``eps_n``, ``nab_n`` the gyro and accelerometer errors of every residual term in the
+    start attitude (bias, scale factor and misalignment on the Earth rate and gravity, the
+    settled thermal term, the magnetic term), taken from the budget engine's own forcing
+    (:meth:`rins_cal.linear.model.ErrorModel.piece_coefficients` of a stop)."""
+    from alignment.analytic import static_limits
+    from ..linear.engine import periodic_timeline
+    from ..linear.model import BASIS0, ErrorModel
+    sc = scenario or load_scenario("jo2023")
+    if scheme:
+        sc = sc.with_(scheme=load_scheme(scheme))
+    mat_nb = np.asarray(sc.mat_nb, dtype=float)
+    model = ErrorModel(sc.site, mat_nb, sc.field_n())
+    mat_ns0 = mat_nb @ periodic_timeline(sc.scheme, 1.0).mat_bs0[0]      # the engine's start attitude
+    gamma, _, _ = model.piece_coefficients(mat_ns0[None], np.zeros((1, 3)), np.zeros(1), sc.errors.thermal_tau)
+    forcing = np.einsum("b,bkp->kp", BASIS0, gamma[0])        # (5, 45) at the start of a settled stop
+    eps_n = -forcing[0:3].T                                    # rad/s, (45, 3)
+    nab_n = np.zeros((forcing.shape[1], 3))
+    nab_n[:, 0:2] = forcing[3:5].T * model.v0                  # m/s^2 (E, N; the vertical is not aligned)
+    A = static_limits(eps_n, nab_n, sc.site.lat, model.g).T
+    A[:, PARAM_BLOCKS["init_att"]] = 0.0      # the calibration's own initial attitude is not the mission's
+    return A
+
+
+def alignment_noise(scenario, hours: float) -> np.ndarray:
+    """Covariance (3, 3) of the attitude a static alignment of ``hours`` leaves from the
+    sensor white noise alone (SPEC): tilt VRW / (g sqrt T), heading ARW / (W cos L sqrt T)."""
+    from alignment.analytic import heading_noise_limit
+    sc = scenario or load_scenario("jo2023")
+    if not (hours > 0 and math.isfinite(hours)):
+        raise InputError(f"the alignment time must be positive, got {hours!r} h", key="--alignment",
+                         fix="give the fine alignment's duration in hours, e.g. --alignment 1")
+    T = hours * units.HOUR
+    t = sc.errors
+    tilt = t.accel_vrw / (sc.site.g * math.sqrt(T))
+    head = float(heading_noise_limit(t.gyro_arw, sc.site.lat, T))
+    return np.diag([tilt ** 2, tilt ** 2, head ** 2])
+
+
 # ----------------------------------------------------------------------------- criteria
 
 @dataclass
@@ -376,10 +422,19 @@ def valid_terms(design: Design) -> list:
 
 
 def make_criterion(design: Design, kind: str = "mission", terms=None, *, scheme: str | None = None,
-                   hours: float = 100.0, extra_ms: float = 0.0, progress=None) -> Criterion:
+                   hours: float = 100.0, extra_ms: float = 0.0, alignment_hours: float | None = None,
+                   progress=None) -> Criterion:
     """The criterion ``kind`` (one of :data:`CRITERIA`) for ``design``; ``terms`` restricts
     A / D to those coordinates and ``mission`` to those error sources (their parameter
-    blocks); ``extra_ms`` (m^2) is added to the mission's mean square."""
+    blocks); ``extra_ms`` (m^2) is added to the mission's mean square.
+
+    ``alignment_hours`` (mission only): the mission starts with a static fine alignment of
+    that many hours in its start attitude, and the criterion is the TRMS after calibration
+    *and* alignment: the residual parameters ``r`` (calibration residual plus the turn-on
+    repeatability) leave the initial attitude ``A r`` (:func:`alignment_map`) plus the
+    alignment's noise (:func:`alignment_noise`), so ``M`` becomes ``J^T M J`` with ``J`` the
+    identity whose initial-attitude rows are ``A``, and the noise adds its ``trace(M_aa N)``.
+    Without it the initial attitude is taken as exact (the calibration alone)."""
     if kind not in CRITERIA:
         raise InputError(f"criterion must be one of {', '.join(CRITERIA)}, got {kind!r}", key="--criterion")
     c = design.coords
@@ -410,13 +465,24 @@ def make_criterion(design: Design, kind: str = "mission", terms=None, *, scheme:
         return Criterion(kind, W, 0.0, np.arange(0), "mean per-attitude bias variance, (0.01 deg/h)^2")
     mm = mission_moments(design.scenario, scheme, hours, progress=progress)
     M = mm.M.copy()
+    align_ms = 0.0
+    if alignment_hours is not None:
+        ia = PARAM_BLOCKS["init_att"]
+        align_ms = float(np.sum(M[ia, ia] * alignment_noise(design.scenario, alignment_hours)))
+        J = np.eye(45)
+        J[ia, :] = alignment_map(design.scenario, scheme)      # (its init_att columns are zero)
+        M = J.T @ M @ J
     if terms is not None:
+        # each source with its own effect and, after an alignment, the attitude it leaves
         keep = np.zeros(45, dtype=bool)
         for t in terms:
             blk = t.split(".")[0]
             if blk in PARAM_BLOCKS:
                 keep[PARAM_BLOCKS[blk]] = True
         M = M * keep[:, None] * keep[None, :]
+        align_ms = 0.0
+    rep = repeatability_covariance(design.table)
+    rep_ms = float(np.sum(M * rep))         # (M masked to the terms above)
     T45 = c.T[:45]
     Me, Mn = T45[:, c.est], T45[:, c.nui]
     W = np.zeros((n, n))
@@ -426,10 +492,12 @@ def make_criterion(design: Design, kind: str = "mission", terms=None, *, scheme:
     if c.ell is not None and (terms is None or any(t.split(".")[0] in ("thermal", "thermal_tau") for t in terms)):
         tb = PARAM_BLOCKS["thermal"]
         W[c.ell, c.ell] = float(np.sum(mm.M_ell * prior_covariance(design.table)[tb, tb]))
-    c0 = float(np.sum(Mn.T @ M @ Mn * np.eye(len(c.nui)))) + (mm.white if terms is None else 0.0) + extra_ms
+    c0 = (float(np.sum(Mn.T @ M @ Mn * np.eye(len(c.nui)))) + (mm.white if terms is None else 0.0) + extra_ms
+          + rep_ms + align_ms)
+    what = "calibration" if alignment_hours is None else f"calibration and a {alignment_hours:g} h static alignment"
     return Criterion("mission", W, c0, np.arange(0),
-                     f"100 h TRMS after calibration, scheme {mm.scheme}" + ("" if terms is None else
-                                                                            " (" + ", ".join(terms) + ")"))
+                     f"{hours:g} h TRMS after {what}, scheme {mm.scheme}" + ("" if terms is None else
+                                                                             " (" + ", ".join(terms) + ")"))
 
 
 # ----------------------------------------------------------------------------- bound (report)
@@ -607,15 +675,15 @@ def optimise_durations(procedure: Procedure, model: str, *, total_hours: float |
                        kind: str = "mission", terms: tuple | None = None, group: str = "gravity",
                        min_stop: float = 10 * units.MINUTE, scenario=None, max_iter: int = 60,
                        coil_max: float = 0.0, crit: Criterion | None = None, design: Design | None = None,
-                       scheme: str | None = None, extra_ms: float = 0.0, progress=None,
-                       hessian: str = "auto") -> DesignResult:
+                       scheme: str | None = None, extra_ms: float = 0.0, alignment_hours: float | None = None,
+                       progress=None, hessian: str = "auto") -> DesignResult:
     """Stop durations (and, with ``coil_max`` > 0 T, the coil field of every stop within
     +-coil_max per base axis) minimising the criterion for a fixed total time (default: the
     procedure's), with IPOPT on the exact CasADi expression (gradient and Hessian by AD)."""
     import casadi as ca
     t_start = time.perf_counter()
     dz = design or Design(model or procedure.estimate, scenario)
-    cr = crit or make_criterion(dz, kind, terms, scheme=scheme, extra_ms=extra_ms)
+    cr = crit or make_criterion(dz, kind, terms, scheme=scheme, extra_ms=extra_ms, alignment_hours=alignment_hours)
     st = structure_of(procedure)
     groups = stop_groups(procedure, group)
     n_g = int(groups.max()) + 1
@@ -645,12 +713,15 @@ def optimise_durations(procedure: Procedure, model: str, *, total_hours: float |
         x = xd
     # the information as one SX function of the variables (inlined segment functions), so
     # the MX graph of the NLP is small: call, scale, solve, trace
-    xs_ = ca.SX.sym("x", x.shape[0])
-    dur_s = [xs_[int(g)] * scale for g in groups]
-    coils_s = ([xs_[n_g + 3 * k:n_g + 3 * k + 3] * coil_max for k in range(st.n_stops)] if design_coil
-               else [ca.DM(c) for c in st.coils])
-    info_fn = ca.Function("design_info", [xs_], [dz.info_mx(st, dur_s, coils_s)])
-    info = dz.to_coords_mx(info_fn(x))
+    if os.environ.get("RINS_DESIGN_GRAPH", "mx") == "sx":
+        xs_ = ca.SX.sym("x", x.shape[0])
+        dur_s = [xs_[int(g)] * scale for g in groups]
+        coils_s = ([xs_[n_g + 3 * k:n_g + 3 * k + 3] * coil_max for k in range(st.n_stops)] if design_coil
+                   else [ca.DM(c) for c in st.coils])
+        info_fn = ca.Function("design_info", [xs_], [dz.info_mx(st, dur_s, coils_s)])
+        info = dz.to_coords_mx(info_fn(x))
+    else:
+        info = dz.to_coords_mx(dz.info_mx(st, dur, coils))
     before = cr.value(_inv(dz.info(st)))
     # Jacobi scaling at the start point keeps the solve well conditioned
     I0 = dz.info(st, x0[groups] * 1.0, st.coils if not design_coil else c0.reshape(-1, 3) * coil_max)
@@ -746,9 +817,23 @@ def _moves(fixture, m):
     return [(a, ang) for a in axes for ang in _TURN_ANGLES]
 
 
+def _key(m) -> bytes:
+    """Exact key of an axis-aligned attitude (entries -1, 0, 1)."""
+    return np.rint(np.asarray(m, dtype=float)).astype(np.int8).tobytes()
+
+
+def _turned(axis, ang, m, cache):
+    """``_snap(R(axis, ang) m)``, cached by the attitude's key."""
+    k = ("turned", axis, ang, _key(m))
+    if k not in cache:
+        cache[k] = _snap(axis_rotation(AXES[axis], math.radians(ang)) @ m)
+    return cache[k]
+
+
 def _path(fixture, a, b, rate, cache):
     """Shortest (in time) list of turns (axis, degrees) from attitude a to b (BFS, <= 3 turns)."""
-    key = (fixture, a.tobytes(), b.tobytes())
+    kb = _key(b)
+    key = (fixture, _key(a), kb)
     if key in cache:
         return cache[key]
     best = None
@@ -757,9 +842,9 @@ def _path(fixture, a, b, rate, cache):
         nxt = []
         for m, p in layer:
             for axis, ang in _moves(fixture, m):
-                m2 = _snap(axis_rotation(AXES[axis], math.radians(ang)) @ m)
+                m2 = _turned(axis, ang, m, cache)
                 p2 = p + [(axis, ang)]
-                if np.allclose(m2, b):
+                if _key(m2) == kb:
                     t = sum(abs(x[1]) for x in p2)
                     if best is None or t < best[0]:
                         best = (t, p2)
@@ -814,14 +899,32 @@ def _turn_seg(axis, ang_deg, rate, mat):
     return seg, _snap(axis_rotation(a, ang) @ mat)
 
 
+def _turn_args(fixture, a, b, rate, cache):
+    """The turn segments from attitude a to b as CasADi arguments (F0, F1, F2, gim, rate, h),
+    with their total time; cached."""
+    import casadi as ca
+    key = ("turn-args", fixture, _key(a), _key(b), rate)
+    if key not in cache:
+        out, cur, tt = [], a, 0.0
+        for axis, ang in _path(fixture, a, b, rate, cache):
+            seg, cur = _turn_seg(axis, ang, rate, cur)
+            out.append((ca.DM(seg.F0), ca.DM(seg.F1), ca.DM(seg.F2), ca.DM(seg.gim), seg.rate, seg.h))
+            tt += seg.h
+        cache[key] = (out, tt)
+    return cache[key]
+
+
 class _Prefix:
-    """Information of a partial sequence and the state after it (for the greedy search)."""
+    """Information of a partial sequence and the state after it (for the greedy search).
+    The information and thermal state stay CasADi matrices (summed in C); only
+    :meth:`value` converts, once per candidate sequence."""
 
     def __init__(self, dz, start):
+        import casadi as ca
         self.dz = dz
-        self.info = np.zeros((N_COL, N_COL))
-        self.lam = start.T.copy()
-        self.dlam = np.zeros((3, 3))
+        self.info = ca.DM.zeros(N_COL, N_COL)
+        self.lam = ca.DM(start.T)
+        self.dlam = ca.DM.zeros(3, 3)
         self.mat = start
         self.turns = 0
         self.turn_time = 0.0
@@ -829,25 +932,29 @@ class _Prefix:
     def extend(self, fixture, mat, coil, dur, rate, cache):
         dz = self.dz
         new = _Prefix.__new__(_Prefix)
-        new.dz, new.info, new.lam, new.dlam = dz, self.info.copy(), self.lam, self.dlam
-        new.turns, new.turn_time, cur = self.turns, self.turn_time, self.mat
-        if not np.allclose(mat, cur):
-            for axis, ang in _path(fixture, cur, mat, rate, cache):
-                seg, cur = _turn_seg(axis, ang, rate, cur)
-                out = dz.turn_fn(seg.F0, seg.F1, seg.F2, seg.gim, seg.rate, seg.h, new.lam, new.dlam, dz.ell)
-                new.info += out[0].full()
-                new.lam, new.dlam = out[1].full(), out[2].full()
-                new.turns += 1
-                new.turn_time += seg.h
-        out = dz.stop_fn(mat.T, coil, dur, new.lam, new.dlam, dz.ell)
-        new.info += out[0].full()
-        new.lam, new.dlam = out[1].full(), out[2].full()
+        new.dz, new.info, new.lam, new.dlam = dz, self.info, self.lam, self.dlam
+        new.turns, new.turn_time = self.turns, self.turn_time
+        if _key(mat) != _key(self.mat):
+            args, tt = _turn_args(fixture, self.mat, mat, rate, cache)
+            for F0, F1, F2, gim, r, h in args:
+                out = dz.turn_fn(F0, F1, F2, gim, r, h, new.lam, new.dlam, dz.ell)
+                new.info = new.info + out[0]
+                new.lam, new.dlam = out[1], out[2]
+            new.turns += len(args)
+            new.turn_time += tt
+        key = ("stop-args", _key(mat))
+        if key not in cache:
+            import casadi as ca
+            cache[key] = ca.DM(mat.T)
+        out = dz.stop_fn(cache[key], coil, dur, new.lam, new.dlam, dz.ell)
+        new.info = new.info + out[0]
+        new.lam, new.dlam = out[1], out[2]
         new.mat = mat
         return new
 
     def value(self, cr):
         T = self.dz.coords.T
-        return cr.value(_inv(T.T @ self.info @ T + np.diag(self.dz.prior_diag)))
+        return cr.value(_inv(T.T @ self.info.full() @ T + np.diag(self.dz.prior_diag)))
 
 
 def _eval_seq(dz, cr, fixture, start, seq, dur, rate, cache):
@@ -861,7 +968,8 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
                     attitudes: list | None = None, start=None, coil_max: float = 0.0,
                     min_stop: float = 10 * units.MINUTE, max_turns: int | None = None,
                     rate: float = 6 * units.DEG, kind: str = "mission", terms=None, scenario=None,
-                    scheme: str | None = None, extra_ms: float = 0.0, passes: int = 3, max_seconds: float = 60.0,
+                    scheme: str | None = None, extra_ms: float = 0.0, alignment_hours: float | None = None,
+                    passes: int = 3, max_seconds: float = 60.0,
                     polish: bool = True, progress=None, name: str = "designed", seeds=()) -> DesignResult:
     """Attitude sequence and coil settings (greedy forward selection, then exchange passes
     until no single exchange helps or ``max_seconds`` is spent; see the module docstring),
@@ -903,7 +1011,7 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
     min_turn = 90 * units.DEG / rate
     _check_budget(n_stops, 0.0 if len(cands) == 1 else min_turn, total, min_stop)
     dz = Design(model, scenario)
-    cr = make_criterion(dz, kind, terms, scheme=scheme, extra_ms=extra_ms)
+    cr = make_criterion(dz, kind, terms, scheme=scheme, extra_ms=extra_ms, alignment_hours=alignment_hours)
     opts = [(m, c) for m in cands for c in coil_options(coil_max)]
     cache: dict = {}
     est_turn = 0.6 * (n_stops - 1) * 180 * units.DEG / rate
@@ -945,7 +1053,7 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
                 break
             head = _eval_seq(dz, cr, fixture, start, seq[:i], dur, rate, cache)[1]
             for m, c in opts:
-                if np.allclose(m, seq[i][0]) and np.allclose(c, seq[i][1]):
+                if _key(m) == _key(seq[i][0]) and np.array_equal(c, seq[i][1]):
                     continue
                 trial = head.extend(fixture, m, c, dur, rate, cache)
                 for mm, cc in seq[i + 1:]:
