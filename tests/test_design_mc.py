@@ -21,24 +21,36 @@ HOURS = 10.0          # mission length of the check (the moment matrix of a shor
 OUT = os.environ.get("RINS_DESIGN_MC_OUT")
 
 
-def _mission_ms(procedure, sc, mm, runs, seed=7):
-    """Per-IMU mean square after the fit's compensation: theta_res^T M theta_res plus the
+def _imu_ms(procedure, k, seed, M, M_ell):
+    """Mean square of IMU k after the fit's compensation: theta_res^T M theta_res plus the
     first-order effect of the fitted T_th (as rins_cal.fit.after); the initial attitude is
     the mission alignment's, not the calibration's, and is left out. IMU k has the error
     draw k and the noise stream k (the same IMUs for every procedure: a paired comparison)."""
-    out, tau_sig = [], []
+    sc = load_scenario("jo2023").with_(rate_hz=1.0)
     tb = PARAM_BLOCKS["thermal"]
-    for k in range(runs):
-        truth = sc.errors.draw(seed, k)
-        data = simulate_procedure(sc, procedure, truth, run=k)
-        res = fit(data)
-        r = to_vector(truth) - res.theta
-        r[PARAM_BLOCKS["init_att"]] = 0.0
-        g = to_vector(truth)[tb]
-        dl = math.log(res.tau / truth.thermal_tau)
-        out.append(float(r @ mm.M @ r) + dl * dl * float(g @ mm.M_ell @ g))
-        tau_sig.append(bool(getattr(res, "tau_estimated", True)))
-    return np.array(out), tau_sig
+    truth = sc.errors.draw(seed, k)
+    data = simulate_procedure(sc, procedure, truth, run=k)
+    res = fit(data)
+    r = to_vector(truth) - res.theta
+    r[PARAM_BLOCKS["init_att"]] = 0.0
+    g = to_vector(truth)[tb]
+    dl = math.log(res.tau / truth.thermal_tau)
+    return float(r @ M @ r) + dl * dl * float(g @ M_ell @ g), bool(res.tau_estimated)
+
+
+def _mission_ms(procedures, mm, runs, seed=7):
+    """Per-IMU mean squares of every procedure (lists in procedure order), the IMUs in
+    worker processes (two on a 2-core machine; the numbers do not depend on the scheduling)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    jobs = [(i, k) for k in range(runs) for i in range(len(procedures))]
+    out = [[None] * runs for _ in procedures]
+    workers = max(1, min(int(os.environ.get("RINS_DESIGN_MC_WORKERS", "2")), os.cpu_count() or 1))
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(_imu_ms, procedures[i], k, seed, mm.M, mm.M_ell): (i, k) for i, k in jobs}
+        for f, (i, k) in futs.items():
+            out[i][k] = f.result()
+    return [(np.array([v[0] for v in o]), [v[1] for v in o]) for o in out]
 
 
 @pytest.mark.slow
@@ -56,8 +68,7 @@ def test_designed_procedure_beats_the_shipped_one_in_monte_carlo():
         dz = D.Design(p.estimate)
         cr = D.make_criterion(dz, "mission", hours=HOURS)
         pred[name] = cr.value(D._inv(dz.info(D.structure_of(p)))) - mm.white
-    ms_d, tau_d = _mission_ms(designed, sc, mm, RUNS)
-    ms_s, tau_s = _mission_ms(scaled, sc, mm, RUNS)
+    (ms_d, tau_d), (ms_s, tau_s) = _mission_ms([designed, scaled], mm, RUNS)
     diff = ms_s - ms_d                                   # paired: the same IMUs
     se_diff = diff.std(ddof=1) / math.sqrt(RUNS)
     se = {n: ms.std(ddof=1) / math.sqrt(RUNS) for n, ms in (("designed", ms_d), ("shipped", ms_s))}
