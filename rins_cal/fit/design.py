@@ -611,6 +611,9 @@ class DesignResult:
     seconds: float
     design: Design
     history: list = field(default_factory=list)
+    #: sequence search: exchange passes run, whether ``max_seconds`` cut it short, whether a
+    #: pass ended with no improving exchange
+    search: dict = field(default_factory=dict)
 
     @property
     def bound_after(self) -> Bound:
@@ -676,10 +679,12 @@ def optimise_durations(procedure: Procedure, model: str, *, total_hours: float |
                        min_stop: float = 10 * units.MINUTE, scenario=None, max_iter: int = 60,
                        coil_max: float = 0.0, crit: Criterion | None = None, design: Design | None = None,
                        scheme: str | None = None, extra_ms: float = 0.0, alignment_hours: float | None = None,
-                       progress=None, hessian: str = "auto") -> DesignResult:
+                       progress=None, hessian: str = "auto", tol: float = 1e-6) -> DesignResult:
     """Stop durations (and, with ``coil_max`` > 0 T, the coil field of every stop within
     +-coil_max per base axis) minimising the criterion for a fixed total time (default: the
-    procedure's), with IPOPT on the exact CasADi expression (gradient and Hessian by AD)."""
+    procedure's), with IPOPT on the exact CasADi expression (gradient and Hessian by AD).
+    ``tol``: IPOPT's tolerance on the scaled problem (1e-6 leaves the criterion within a few
+    parts per million of the 1e-8 optimum, in about half the iterations)."""
     import casadi as ca
     t_start = time.perf_counter()
     dz = design or Design(model or procedure.estimate, scenario)
@@ -711,17 +716,10 @@ def optimise_durations(procedure: Procedure, model: str, *, total_hours: float |
     else:
         coils = [ca.DM(c) for c in st.coils]
         x = xd
-    # the information as one SX function of the variables (inlined segment functions), so
-    # the MX graph of the NLP is small: call, scale, solve, trace
-    if os.environ.get("RINS_DESIGN_GRAPH", "mx") == "sx":
-        xs_ = ca.SX.sym("x", x.shape[0])
-        dur_s = [xs_[int(g)] * scale for g in groups]
-        coils_s = ([xs_[n_g + 3 * k:n_g + 3 * k + 3] * coil_max for k in range(st.n_stops)] if design_coil
-                   else [ca.DM(c) for c in st.coils])
-        info_fn = ca.Function("design_info", [xs_], [dz.info_mx(st, dur_s, coils_s)])
-        info = dz.to_coords_mx(info_fn(x))
-    else:
-        info = dz.to_coords_mx(dz.info_mx(st, dur, coils))
+    # the information as an MX graph of calls to the (cached) segment functions: built in
+    # a fraction of a second, and their derivative functions are built once per site and
+    # reused by every later design (inlining them as one SX function cost seconds per design)
+    info = dz.to_coords_mx(dz.info_mx(st, dur, coils))
     before = cr.value(_inv(dz.info(st)))
     # Jacobi scaling at the start point keeps the solve well conditioned
     I0 = dz.info(st, x0[groups] * 1.0, st.coils if not design_coil else c0.reshape(-1, 3) * coil_max)
@@ -750,7 +748,7 @@ def optimise_durations(procedure: Procedure, model: str, *, total_hours: float |
             progress(k, cr.report(fv * fs))
 
     opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.max_iter": max_iter,
-            "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6}
+            "ipopt.tol": tol, "ipopt.acceptable_tol": 10 * tol}
     if hessian == "lbfgs" or (hessian == "auto" and x.shape[0] > _EXACT_HESSIAN_MAX):
         opts["ipopt.hessian_approximation"] = "limited-memory"
     cb = None
@@ -1046,10 +1044,13 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
             progress(len(seq), total_steps, cr.report(best[0]))
     cur_v, _ = _eval_seq(dz, cr, fixture, start, seq, dur, rate, cache)
     done = n_stops
+    passes_run, time_limited, improved = 0, False, False
     for _ in range(passes):
         improved = False
+        passes_run += 1
         for i in range(1, n_stops):
             if time.perf_counter() - t_start > max_seconds:
+                time_limited = True
                 break
             head = _eval_seq(dz, cr, fixture, start, seq[:i], dur, rate, cache)[1]
             for m, c in opts:
@@ -1098,7 +1099,9 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
                           "coil settings, then IPOPT on durations and coil fields)")
     st = structure_of(p)
     after = cr.value(_inv(dz.info(st)))
-    return DesignResult(p, st.durations, st.coils, greedy_v, after, cr, n_eval, time.perf_counter() - t_start, dz)
+    return DesignResult(p, st.durations, st.coils, greedy_v, after, cr, n_eval, time.perf_counter() - t_start, dz,
+                        search={"passes": passes_run, "time_limited": time_limited,
+                                "converged": not time_limited and (passes_run < passes or not improved)})
 
 
 # ----------------------------------------------------------------------------- output
