@@ -64,6 +64,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--skip-reference", action="store_true", help="do not run the old finite-difference path")
     ap.add_argument("--repeat", type=int, default=3, help="warm repetitions (best of)")
+    ap.add_argument("--reference-iterations", type=int, default=30,
+                    help="IPOPT iteration cap of the reference (default its own, 30; fewer on a shared machine: the "
+                         "time per iteration is then reported and extrapolated; 0: only time the reference's "
+                         "criterion evaluations and count what one IPOPT iteration needs of them)")
     args = ap.parse_args(argv)
     os.environ.setdefault("XDG_CACHE_HOME", "/tmp/cache-bench-design")
 
@@ -112,13 +116,30 @@ def main(argv=None) -> int:
         f"{rs.procedure.n_turns} turns): {rs.criterion.report(rs.after):.4g} nm, {_load()}")
     if not args.skip_reference:
         old = _reference_module()
-        ro, el, cpu = _timed(lambda: old.optimise_durations(p, p.estimate, kind="A", group="stop"))
+        n_ref = args.reference_iterations
+        # one evaluation of the reference's criterion on the 27-stop procedure (a re-simulated bound);
+        # an L-BFGS iteration with central differences needs at least 2 x 27 + 1 of them
+        _, w1, c1 = _timed(lambda: [old.criterion(old.bound(p, p.estimate), "A") for _ in range(2)])
+        n_ev = 2 * p.n_stops + 1
+        wa, ca_ = warm["A"]
+        ni = max(new_a.iterations, 1)
+        say(f"reference criterion evaluation (27 stops, re-simulated bound): {w1 / 2:.2f} s [{c1 / 2:.2f}] each; "
+            f"an IPOPT iteration needs >= {n_ev}: >= {n_ev * w1 / 2:.0f} s [{n_ev * c1 / 2:.0f}] per iteration, "
+            f"against {wa / ni:.3f} s [{ca_ / ni:.3f}] for the exact path "
+            f"(>= {(n_ev * w1 / 2) / (wa / ni):.0f}x wall, >= {(n_ev * c1 / 2) / (ca_ / ni):.0f}x CPU), {_load()}")
+    if not args.skip_reference and n_ref > 0:
+        ro, el, cpu = _timed(lambda: old.optimise_durations(p, p.estimate, kind="A", group="stop", max_iter=n_ref))
         cr = D.make_criterion(dz, "A")
         v = cr.value(D._inv(dz.info(D.structure_of(ro.procedure))))
-        say(f"reference (finite differences of a re-simulated bound, {REF_COMMIT}), 27 stops, A: {el:6.1f} s "
-            f"[{cpu:.1f}], {ro.iterations} iterations, {_load()}; on the exact information "
-            f"{cr.value(D._inv(dz.info(D.structure_of(p)))):.6g} -> {v:.6g} (exact path: {new_a.after:.6g}); "
-            f"reference / exact path (warm A): {el / warm['A'][0]:.0f}x wall, {cpu / warm['A'][1]:.0f}x CPU")
+        it = max(ro.iterations, 1)
+        say(f"reference (finite differences of a re-simulated bound, {REF_COMMIT}), 27 stops, A, cap {n_ref} "
+            f"iterations: {el:6.1f} s [{cpu:.1f}], {ro.iterations} iterations ({el / it:.1f} s [{cpu / it:.1f}] each), "
+            f"{_load()}; on the exact information {cr.value(D._inv(dz.info(D.structure_of(p)))):.6g} -> {v:.6g} "
+            f"(exact path: {new_a.after:.6g})")
+        say(f"reference / exact path (warm A): {el / wa:.0f}x wall, {cpu / ca_:.0f}x CPU as run; per IPOPT iteration "
+            f"{(el / it) / (wa / ni):.0f}x wall, {(cpu / it) / (ca_ / ni):.0f}x CPU; the reference to the exact path's "
+            f"{ni} iterations: about {ni * el / it:.0f} s [{ni * cpu / it:.0f}] (extrapolated)")
+    if not args.skip_reference:
         # one criterion evaluation of the old path on a sequence (a re-simulated bound)
         q = rs.procedure
         _, w1, c1 = _timed(lambda: [old.criterion(old.bound(q, SEQ_MODEL), "A") for _ in range(2)])

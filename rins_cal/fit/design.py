@@ -967,15 +967,17 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
                     min_stop: float = 10 * units.MINUTE, max_turns: int | None = None,
                     rate: float = 6 * units.DEG, kind: str = "mission", terms=None, scenario=None,
                     scheme: str | None = None, extra_ms: float = 0.0, alignment_hours: float | None = None,
-                    passes: int = 3, max_seconds: float = 60.0,
+                    passes: int = 3, max_seconds: float = 60.0, max_cpu_seconds: float | None = None,
                     polish: bool = True, progress=None, name: str = "designed", seeds=()) -> DesignResult:
     """Attitude sequence and coil settings (greedy forward selection, then exchange passes
     until no single exchange helps or ``max_seconds`` is spent; see the module docstring),
     then the durations and coil fields by :func:`optimise_durations`. The first stop is in
     the start attitude (the unit is thermally settled there). ``seeds``: known procedures
     of the same fixture (stops scaled to the budget) that compete with the searched sequence
-    before the continuous polish (a multi-start: the result is never worse than a seed)."""
-    t_start = time.perf_counter()
+    before the continuous polish (a multi-start: the result is never worse than a seed).
+    ``max_cpu_seconds``: a cap in CPU seconds of this process as well (a result that does not
+    depend on the machine's load, for documents and tests)."""
+    t_start, c_start = time.perf_counter(), time.process_time()
     if fixture not in ("gimbal", "turntable"):
         raise InputError(f"fixture must be gimbal or turntable, got {fixture!r}", key="--fixture")
     if coil_max < 0:
@@ -1049,7 +1051,8 @@ def design_sequence(model: str, *, fixture: str = "gimbal", total_hours: float =
         improved = False
         passes_run += 1
         for i in range(1, n_stops):
-            if time.perf_counter() - t_start > max_seconds:
+            if (time.perf_counter() - t_start > max_seconds
+                    or (max_cpu_seconds is not None and time.process_time() - c_start > max_cpu_seconds)):
                 time_limited = True
                 break
             head = _eval_seq(dz, cr, fixture, start, seq[:i], dur, rate, cache)[1]

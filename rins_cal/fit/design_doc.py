@@ -52,32 +52,143 @@ def scaled(p, hours, min_stop=60.0):
     return D.with_durations(p, st.durations * budget / st.durations.sum())
 
 
-def value(p, model=None, terms=None):
-    dz = D.Design(model or p.estimate)
-    cr = D.make_criterion(dz, "mission", terms)
+_DESIGNS: dict = {}
+
+
+def _design(model):
+    if model not in _DESIGNS:
+        _DESIGNS[model] = D.Design(model)
+    return _DESIGNS[model]
+
+
+def value(p, model=None, terms=None, alignment_hours=None):
+    dz = _design(model or p.estimate)
+    cr = D.make_criterion(dz, "mission", terms, alignment_hours=alignment_hours)
     return cr.report(cr.value(D._inv(dz.info(D.structure_of(p)))))
 
 
-def tradeoff(hours, quick=False, log=print):
+ALIGN_H = 1.0
+
+
+def alignment_table(rows, log=print):
+    """Each shipped procedure (its own time) and the 12 h designs: the 100 h TRMS after
+    calibration, and after calibration and a static alignment of ALIGN_H."""
+    out = []
+    for name in SHIPPED:
+        p = load_procedure(name)
+        out.append((name, p.duration / units.HOUR, value(p), value(p, alignment_hours=ALIGN_H)))
+    for label, pts in rows.items():
+        for pt in pts:
+            if label.startswith("designed") and pt[0] == 12:
+                q = pt[3]
+                out.append((f"{label}, 12 h", q.duration / units.HOUR, value(q), value(q, alignment_hours=ALIGN_H)))
+    log("  after alignment: done")
+    return out
+
+
+def sequences(rows, designs):
+    """The 12 h designs with the 2 G coil on the gimbal (from the trade-off) and on the
+    turntable (24 attitudes), mission criterion."""
+    return {"gimbal": designs[("gimbal", 12, "designed (gimbal, 2 G coil)")][2],
+            "turntable": designs[("turntable", 12, "designed (turntable, 2 G coil)")][2]}
+
+
+_UP = {"+x": "C0", "-x": "C9", "+y": "C1", "-y": "C3", "+z": "C2", "-z": "C4"}
+
+
+def _up_axis(mat_bs):
+    """Which IMU axis points up (mat_bs = columns of the IMU axes in the base frame)."""
+    k = int(np.argmax(np.abs(mat_bs[2])))
+    return ("+" if mat_bs[2, k] > 0 else "-") + "xyz"[k]
+
+
+def sequence_figure(seqs, path):
+    """One timeline per fixture: a bar per stop (colour: the IMU axis pointing up; label:
+    the attitude, x y z axes of the IMU in E N U), the coil field above it, turns as gaps."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+    from ..procedure import format_attitude
+    fig, axes = plt.subplots(len(seqs), 1, figsize=(13, 2.9 * len(seqs)), squeeze=False)
+    for ax, (fixture, p) in zip(axes[:, 0], seqs.items()):
+        t = 0.0
+        for s, mat in zip(p.steps, p.attitudes()):
+            if s.kind == 0:
+                h0, h = t / units.HOUR, s.duration / units.HOUR
+                ax.barh(0, h, left=h0, height=0.8, color=_UP[_up_axis(mat)], edgecolor="k", lw=0.6)
+                ax.text(h0 + h / 2, 0, format_attitude(mat), rotation=90, ha="center", va="center", fontsize=7)
+                if any(s.field_b):
+                    f = np.asarray(s.field_b) / units.GAUSS
+                    ax.text(h0 + h / 2, 0.45, " ".join(f"{v:+.1f}" for v in f), rotation=90, ha="center",
+                            va="bottom", fontsize=6.5, color="0.2")
+            t += s.duration
+        ax.set_xlim(0, t / units.HOUR)
+        ax.set_ylim(-0.5, 1.6)
+        ax.set_yticks([])
+        ax.set_xlabel("time [h]")
+        ax.set_title(f"{fixture}: {p.n_stops} stops, {p.n_turns} turns, {p.duration / units.HOUR:.2f} h "
+                     f"(in the bars: IMU x y z axes in E N U; above: coil field E N U, G)", fontsize=9)
+        ax.grid(True, axis="x", alpha=0.3)
+    handles = [Patch(color=c, label=f"IMU {k} up") for k, c in _UP.items()]
+    fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=8, frameon=False)
+    fig.suptitle("Designed 12 h attitude sequences with a 2 G coil (mission criterion, jo2023-16 scheme, 100 h)",
+                 fontsize=11)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+MC_JSON = "procedure-design-mc.json"
+
+
+DESIGNED = (("designed (gimbal, Earth field)", 0.0, MODEL_EARTH),
+            ("designed (gimbal, 2 G coil)", 2 * units.GAUSS, MODEL_COIL))
+
+
+def _design_point(fixture, h, coil, model, n_stops, cpu_cap):
+    """One sequence design (a worker process's task): (criterion [nm], calibrated sources
+    only [nm], procedure, search state, CPU seconds)."""
+    c0 = time.process_time()
+    r = D.design_sequence(model, fixture=fixture, total_hours=h, coil_max=coil, n_stops=n_stops,
+                          max_seconds=1e9, max_cpu_seconds=cpu_cap, passes=2,
+                          seeds=[load_procedure(n) for n in SHIPPED])      # (those the fixture can run)
+    return (r.criterion.report(r.after), value(r.procedure, model, CAL_SOURCES), r.procedure, r.search,
+            time.process_time() - c0)
+
+
+def run_designs(hours, quick=False, log=print, workers=2):
+    """The trade-off designs (gimbal, Earth field and 2 G coil, at each of ``hours``) and the
+    12 h turntable design with the coil, in ``workers`` processes (the results do not depend
+    on the scheduling: every design is capped in its own CPU seconds)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    jobs = {("turntable", 12, "designed (turntable, 2 G coil)"):
+            ("turntable", 12.0, 2 * units.GAUSS, MODEL_COIL, 18, 20 if quick else 60)}
+    for label, coil, model in DESIGNED:
+        for h in hours:
+            jobs[("gimbal", h, label)] = ("gimbal", float(h), coil, model,
+                                          max(8, min(int(round(h * 1.5)), 12 if quick else 24)), 10 if quick else 25)
+    out = {}
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+        futs = {k: ex.submit(_design_point, *a) for k, a in jobs.items()}
+        for k, f in futs.items():
+            out[k] = f.result()
+            log(f"  {k[2]} {k[1]} h: {out[k][0]:.3f} nm ({out[k][4]:.0f} CPU s, search {out[k][3]})")
+    return out
+
+
+def tradeoff(hours, quick=False, log=print, designs=None):
+    designs = run_designs(hours, quick, log) if designs is None else designs
     rows = {}
     for name in SHIPPED:
         p = load_procedure(name)
         rows[name] = [(h, value(q), value(q, terms=CAL_SOURCES)) if (q := scaled(p, h)) else (h, None, None)
                       for h in hours]
         log(f"  {name}: done")
-    for label, coil, model in (("designed (gimbal, Earth field)", 0.0, MODEL_EARTH),
-                               ("designed (gimbal, 2 G coil)", 2 * units.GAUSS, MODEL_COIL)):
-        out = []
-        for h in hours:
-            t0 = time.perf_counter()
-            r = D.design_sequence(model, fixture="gimbal", total_hours=h, coil_max=coil,
-                                  n_stops=max(8, min(int(round(h * 1.5)), 12 if quick else 24)),
-                                  max_seconds=10 if quick else 40, passes=1 if quick else 2,
-                                  seeds=[load_procedure(n) for n in SHIPPED if load_procedure(n).fixture == "gimbal"])
-            out.append((h, r.criterion.report(r.after), value(r.procedure, model, CAL_SOURCES), r.procedure))
-            log(f"  {label} {h} h: {out[-1][1]:.3f} nm ({time.perf_counter() - t0:.0f} s)")
-        rows[label] = out
-    return rows
+    for label, coil, model in DESIGNED:
+        rows[label] = [(h,) + designs[("gimbal", h, label)][:3] for h in hours]
+    return rows, designs
 
 
 def separability(log=print):
@@ -168,6 +279,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="docs/procedure-design.md")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--write-preset", action="store_true")
+    ap.add_argument("--update-mc", action="store_true",
+                    help=f"only redo the Monte Carlo section of --out from docs/figures/{MC_JSON} (written by the "
+                         "slow test tests/test_design_mc.py with RINS_DESIGN_MC_OUT)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
 
@@ -175,6 +289,14 @@ def main(argv=None) -> int:
         print(f"[{time.perf_counter() - t0:6.0f} s] {msg}", file=sys.stderr, flush=True)
 
     root = Path(args.out).parent
+    if args.update_mc:
+        import json
+        text = Path(args.out).read_text()
+        mc = json.loads((root / "figures" / MC_JSON).read_text())
+        a, b = text.index(MC_BEGIN), text.index(MC_END) + len(MC_END) + 1
+        Path(args.out).write_text(text[:a] + render_mc(mc) + text[b:])
+        log(f"wrote the Monte Carlo section of {args.out}")
+        return 0
     if args.write_preset:
         from importlib.resources import files
         path = Path(str(files("rins_cal.presets.procedures") / "multi-64.toml"))
@@ -182,21 +304,64 @@ def main(argv=None) -> int:
         body = D.procedure_toml(multi64()).split("steps = [", 1)[1]
         path.write_text(head + "steps = [" + body)
         log(f"wrote {path}")
-    hours = (2, 8, 18) if args.quick else HOURS
+    hours = (2, 12) if args.quick else HOURS
     log("trade-off curves")
-    rows = tradeoff(hours, args.quick, log)
+    rows, designs = tradeoff(hours, args.quick, log)
     fig = root / "figures" / "procedure-design-tradeoff.png"
     fig.parent.mkdir(parents=True, exist_ok=True)
     figure(rows, fig)
+    log("after alignment")
+    align = alignment_table(rows, log)
+    log("attitude sequences")
+    seqs = sequences(rows, designs)
+    seq_fig = root / "figures" / "procedure-design-sequences.png"
+    sequence_figure(seqs, seq_fig)
     log("separability")
     base, best_coil, best_att, earth = separability(log)
-    text = render(rows, hours, base, best_coil, best_att, earth, fig.name)
+    mc = None
+    mc_path = root / "figures" / MC_JSON
+    if mc_path.exists():
+        import json
+        mc = json.loads(mc_path.read_text())
+    text = render(rows, hours, base, best_coil, best_att, earth, fig.name, align=align, seqs=seqs,
+                  seq_fig=seq_fig.name, mc=mc)
     Path(args.out).write_text(text)
     log(f"wrote {args.out}")
     return 0
 
 
-def render(rows, hours, base, best_coil, best_att, earth, figname):
+MC_BEGIN, MC_END = "<!-- monte-carlo -->", "<!-- /monte-carlo -->"
+
+
+def render_mc(mc) -> str:
+    """The Monte Carlo section (between markers, so ``--update-mc`` can redo it alone)."""
+    L = [MC_BEGIN]
+    if not mc:
+        L.append(f"\n## Monte Carlo\n\nNot run at this commit (`docs/figures/{MC_JSON}` missing).\n")
+    else:
+        L.append("\n## Monte Carlo: the gain is real\n")
+        L.append(f"`tests/test_design_mc.py::test_designed_procedure_beats_the_shipped_one_in_monte_carlo` (slow; "
+                 f"`RINS_DESIGN_MC_OUT=docs/figures/{MC_JSON} pytest -m slow ...`): the shipped `dwell-zyy-coil` "
+                 f"with its stops halved ({mc['procedure_hours']:.2f} h) and the same procedure with durations and "
+                 f"coil fields designed for the mission criterion, each simulated for the same {mc['runs']} IMUs "
+                 f"(error draw and noise stream k for IMU k), fitted with `rins_cal.fit`, compensated, and the "
+                 f"{mc['mission_hours']:g} h mission mean square of the residual computed with the engine's M "
+                 f"(plus the fitted T_th's effect):\n")
+        L.append("| procedure | Monte Carlo TRMS [nm] | bound [nm] | mean square [nm^2] (standard error) |")
+        L.append("|---|---|---|---|")
+        for k in ("designed", "shipped"):
+            L.append(f"| {k} | {mc['trms_nm'][k]:.4f} | {mc['bound_nm'][k]:.4f} | "
+                     f"{mc['mean_square_nm2'][k]:.3g} ({mc['se_nm2'][k]:.2g}) |")
+        L.append(f"\nPaired over the IMUs, the designed procedure lowers the mean square by "
+                 f"{mc['paired_gain_nm2']:.3g} nm^2 (standard error {mc['paired_gain_se_nm2']:.2g}, z = "
+                 f"{mc['paired_z']:.1f}; the test asserts z > 2, one-sided); it is better on "
+                 f"{100 * mc['designed_better_fraction']:.0f} % of the IMUs. The test also asserts that neither "
+                 f"Monte Carlo exceeds its bound by more than 15 % plus three standard errors.\n")
+    L.append(MC_END)
+    return "\n".join(L) + "\n"
+
+
+def render(rows, hours, base, best_coil, best_att, earth, figname, align=(), seqs=None, seq_fig="", mc=None):
     from ..procedure import format_attitude
     L = []
     L.append((Path(__file__).with_name("design_doc_template.md")).read_text())
@@ -210,11 +375,30 @@ def render(rows, hours, base, best_coil, best_att, earth, figname):
     for name, pts in rows.items():
         cells = [("-" if p[1] is None else f"{p[1]:.3f} / {p[2]:.3f}") for p in pts]
         L.append(f"| {name} | " + " | ".join(cells) + " |")
-    d12 = [p for p in rows["designed (gimbal, 2 G coil)"] if p[0] == 12]
-    if d12:
+    if align:
+        L.append(f"\n## After calibration and alignment\n")
+        L.append(f"`--alignment {ALIGN_H:g}`: the mission starts with a {ALIGN_H:g} h static fine alignment in its "
+                 "start attitude, which takes the residual east gyro error for a heading error and the residual "
+                 "horizontal accelerometer errors for tilts (`rins_cal.fit.design.alignment_map`, the closed form of "
+                 "`alignment.analytic.static_limits` on the budget engine's forcing), plus the noise-limited part "
+                 "(ARW / (W cos L sqrt T) in heading, VRW / (g sqrt T) in tilt). 100 h TRMS, nm:\n")
+        L.append(f"| procedure | hours | after calibration | after calibration and {ALIGN_H:g} h alignment |")
+        L.append("|---|---|---|---|")
+        for name, h, a, b in align:
+            L.append(f"| {name} | {h:.2f} | {a:.3f} | {b:.3f} |")
+        L.append("")
+    if seqs:
         from .design import step_list
-        L.append("\nThe 12 h designed procedure with the coil (`rins-cal design --sequence --hours 12 --coil-max 2`):\n")
-        L.append("```\n" + step_list(d12[0][3]) + "\n```\n")
+        L.append("\n## Designed attitude sequences\n")
+        L.append(f"![sequences](figures/{seq_fig})\n")
+        L.append("The 12 h designs with a 2 G coil on the two fixtures (mission criterion), as step lists "
+                 "(`rins-cal design --sequence --hours 12 --coil-max 2 --fixture gimbal|turntable --steps`; "
+                 "attitudes are the IMU x, y, z axes in E, N, U after each step):\n")
+        for fixture, p in seqs.items():
+            L.append(f"**{fixture}** ({p.n_stops} stops, {p.n_turns} turns, "
+                     f"{value(p, MODEL_COIL):.3f} nm after calibration):\n")
+            L.append("```\n" + step_list(p) + "\n```\n")
+    L.append(render_mc(mc))
     L.append("\n## Separability of the vertical magnetic and thermal columns\n")
     L.append("On `jo2023-16-long` with the model `thermal:z, magnetic:full` (plus the procedure's own terms), "
              "gravity and the vertical geomagnetic component turn with the IMU z axis together (both flip sign "
