@@ -828,10 +828,7 @@ def gauss_newton(g: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterat
             if step == 1.0:
                 trial = values.retract(delta)
             else:
-                d = gtsam.VectorValues()
-                for k in delta.keys():
-                    d.insert(k, step * delta.at(k))
-                trial = values.retract(d)
+                trial = values.retract(delta.scale(step))
             e_new = g.error(trial)
             if e_new <= err * (1 + 1e-12) or step < 1e-3:
                 break
