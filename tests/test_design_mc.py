@@ -1,6 +1,17 @@
 """Monte Carlo confirmation of a design (slow): simulate the designed and the shipped
-procedure for many IMUs, fit each dataset with ``rins_cal.fit``, compensate, and compare the
-spread of the after-calibration mission error with the design's prediction."""
+procedure for the same IMUs (error draw and noise stream k for IMU k), fit each dataset with
+``rins_cal.fit``, compensate, and compare the after-calibration mission error.
+
+The assertion that matters is one-sided and paired: on the same IMUs the designed
+procedure's mean square is lower by more than two standard errors of the per-IMU difference
+(a gain that is not there passes with about 2 % probability); pairing removes the part of
+the IMU-to-IMU spread the two procedures share (the same large errors hurt both), which a
+plain comparison of the two means would count as noise. The second check is against the
+design's bound, two-sided (the fit must achieve what the design predicts, no worse, no better).
+
+    RINS_DESIGN_MC_RUNS=50 RINS_DESIGN_MC_OUT=docs/figures/procedure-design-mc.json \
+        nice -n 10 pytest -m slow tests/test_design_mc.py::test_designed_procedure_beats_the_shipped_one_in_monte_carlo -s
+"""
 import json
 import math
 import os
@@ -95,11 +106,14 @@ def test_designed_procedure_beats_the_shipped_one_in_monte_carlo():
     # square is smaller, by more than twice the standard error of the paired difference
     # (one-sided, ~2.3 % false-pass probability if there were no gain)
     assert diff.mean() > 2.0 * se_diff, summary["paired_gain_nm2"]
-    # and the fit does not do worse than its bound (within the sampling error of RUNS IMUs). The
-    # bound counts the uncertainty of a fitted T_th; where the fit holds T_th at its prior (sigma
-    # above 20 %), the prior *is* the truth in these simulations, so the Monte Carlo may fall below
+    # and the fit achieves its bound, neither worse (the design would promise what the fit does
+    # not deliver) nor better (the bound would be pessimistic and the design would chase the wrong
+    # terms): within 15 % plus three standard errors of RUNS IMUs. (Measured with 50 IMUs: -0.06
+    # and +0.38 standard errors from the bound; the T_th term of the bound is under 2 % of it, so
+    # the fit holding T_th at its prior in some IMUs does not separate the two.)
     for name, ms in (("designed", ms_d), ("shipped", ms_s)):
-        assert ms.mean() < pred[name] * 1.15 + 3 * se[name], (name, ms.mean(), pred[name], se[name], hours)
+        assert abs(ms.mean() - pred[name]) < pred[name] * 0.15 + 3 * se[name], (name, ms.mean(), pred[name],
+                                                                                  se[name], hours)
 
 
 @pytest.mark.slow

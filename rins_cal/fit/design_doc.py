@@ -347,16 +347,21 @@ def render_mc(mc) -> str:
                  f"(error draw and noise stream k for IMU k), fitted with `rins_cal.fit`, compensated, and the "
                  f"{mc['mission_hours']:g} h mission mean square of the residual computed with the engine's M "
                  f"(plus the fitted T_th's effect):\n")
-        L.append("| procedure | Monte Carlo TRMS [nm] | bound [nm] | mean square [nm^2] (standard error) |")
-        L.append("|---|---|---|---|")
+        L.append("| procedure | Monte Carlo TRMS [nm] | bound [nm] | mean square [nm^2] (standard error) | "
+                 "Monte Carlo - bound [standard errors] | IMUs with T_th estimated |")
+        L.append("|---|---|---|---|---|---|")
         for k in ("designed", "shipped"):
+            z = (mc['mean_square_nm2'][k] - mc['bound_nm'][k] ** 2) / mc['se_nm2'][k]
             L.append(f"| {k} | {mc['trms_nm'][k]:.4f} | {mc['bound_nm'][k]:.4f} | "
-                     f"{mc['mean_square_nm2'][k]:.3g} ({mc['se_nm2'][k]:.2g}) |")
+                     f"{mc['mean_square_nm2'][k]:.3g} ({mc['se_nm2'][k]:.2g}) | {z:+.2f} | "
+                     f"{sum(mc['tau_estimated'][k])} of {mc['runs']} |")
         L.append(f"\nPaired over the IMUs, the designed procedure lowers the mean square by "
                  f"{mc['paired_gain_nm2']:.3g} nm^2 (standard error {mc['paired_gain_se_nm2']:.2g}, z = "
                  f"{mc['paired_z']:.1f}; the test asserts z > 2, one-sided); it is better on "
-                 f"{100 * mc['designed_better_fraction']:.0f} % of the IMUs. The test also asserts that neither "
-                 f"Monte Carlo exceeds its bound by more than 15 % plus three standard errors.\n")
+                 f"{100 * mc['designed_better_fraction']:.0f} % of the IMUs. The test also asserts that each "
+                 f"Monte Carlo is within 15 % plus three standard errors of its bound, on either side: the fit "
+                 f"achieves the design's prediction, so the bound the designer optimises is the error the lab "
+                 f"will get.\n")
     L.append(MC_END)
     return "\n".join(L) + "\n"
 
