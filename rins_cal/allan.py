@@ -54,8 +54,9 @@ the correlation of neighbouring octaves is put into the fit as a chain (generali
 squares, ``_RHO_OCTAVE``, measured by Monte Carlo), and ``INTERVAL_INFLATION`` = 1.25
 widens the intervals by the factor still measured by Monte Carlo on records of white,
 bias-instability and random-walk noise with quantisation
-(``tests/test_allan.py::test_fit_intervals_are_honest``: RMS of the standardised errors
-1.2-1.3 before it, for 24 h records). Terms seen only in the last two or three octaves
+(``tests/test_allan.py::test_fit_intervals_are_honest``, 60 records of 6 h at 10 Hz: the
+standard deviation of (estimate - truth) / half-width is 1.31, 1.20, 1.02, 1.04 for
+Q^2, N^2, B^2, K^2 without the factor; the RMS with it 1.08, 0.98, 0.82, 0.84). Terms seen only in the last two or three octaves
 (a few clusters, skewed chi-square) remain up to 2x too confident; the Gauss-Markov
 reading's intervals are widened by ``GM_INTERVAL_INFLATION`` = 3. A coefficient at its bound (0) is
 reported as an upper limit. ``chi2 / dof`` of the fit is its health: far above 1 means the

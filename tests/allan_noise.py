@@ -20,7 +20,7 @@ def increments(n, rate_hz, *, N=0.0, B=0.0, K=0.0, gm_sigma=0.0, gm_tau=1.0, q=0
         f = np.fft.rfftfreq(2 * n, dt)
         z = np.fft.rfft(rng.standard_normal(2 * n))
         shape = np.zeros_like(f)
-        shape[1:] = np.sqrt((B ** 2 / math.pi) / f[1:] / (2.0 * dt))
+        shape[1:] = np.sqrt(flicker_sample_psd(f[1:], B ** 2 / math.pi, rate_hz) / (2.0 * dt))
         w += np.fft.irfft(z * shape, 2 * n)[:n]
     if K:
         w += np.cumsum(K * math.sqrt(dt) * rng.standard_normal(n))
@@ -36,6 +36,21 @@ def increments(n, rate_hz, *, N=0.0, B=0.0, K=0.0, gm_sigma=0.0, gm_tau=1.0, q=0
         counts = np.rint(total / q)
         inc = np.diff(np.concatenate([[0.0], counts])) * q
     return inc
+
+
+def flicker_sample_psd(f, h, rate_hz):
+    """One-sided PSD, at 0 < f <= rate_hz / 2, of the sample means of a continuous flicker
+    rate of PSD h/f: what an integrating sensor's increment / dt sees. The continuous PSD
+    times the sample average's sinc^2, folded over the aliases f + k rate_hz, k != 0, whose
+    sum is h sin^2(pi x) / (pi^2 rate_hz) (zeta(3, 1 + x) + zeta(3, 1 - x)), x = f / rate_hz
+    (Hurwitz zeta). Samples of h/f itself (no average, no aliases) have an Allan variance
+    19 % above 2 ln2 h at one sample, 9 % at two, 3 % at four: not the IEEE 952 flat floor
+    the fit assumes."""
+    from scipy.special import zeta
+
+    x = np.asarray(f, dtype=float) / rate_hz
+    alias = np.sin(np.pi * x) ** 2 / (np.pi ** 2 * rate_hz) * (zeta(3.0, 1.0 + x) + zeta(3.0, 1.0 - x))
+    return h * (np.sinc(x) ** 2 / (x * rate_hz) + alias)
 
 
 def imu_data(n, rate_hz, gyro: dict, accel: dict, seed=0, label=None):

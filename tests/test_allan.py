@@ -13,7 +13,7 @@ from rins_cal import units as u
 from rins_cal.cli import main
 from rins_cal.dataset import write_dataset
 
-from allan_noise import imu_data, increments
+from allan_noise import flicker_sample_psd, imu_data, increments
 
 CONF = 0.999          # every signature check: inside the 99.9 % chi-square interval of its tau
 
@@ -75,6 +75,21 @@ def test_quantisation_signature_slope_minus_one():
     # the sum of quantised increments stays within one quantum of the true sum
     true = increments(300_000, rate, N=N, rate=2e-4, seed=4)
     assert np.max(np.abs(np.cumsum(inc) - np.cumsum(true))) <= 0.5 * q + 1e-15
+
+
+def test_flicker_signature_flat_from_one_sample():
+    """The generator's bias instability: flat at sqrt(2 ln2 / pi) B from one sample up, as
+    the fit's B term assumes (point samples of h/f would be 19 % above it at m = 1)."""
+    rate, B = 10.0, 0.01 * u.DEG_PER_H
+    h = B ** 2 / math.pi
+    f = np.linspace(1e-6, rate / 2, 400_001)
+    for m in (1, 2, 4, 8):   # the discrete Allan transfer function on the generator's PSD
+        H = 2.0 * np.sin(np.pi * f * m / rate) ** 4 / (m * np.sin(np.pi * f / rate)) ** 2
+        assert np.trapezoid(flicker_sample_psd(f, h, rate) * H, f) == pytest.approx(2 * math.log(2) * h, rel=1e-4)
+    c = A.allan_curve(increments(200_000, rate, B=B, seed=6), rate)
+    c.set_alpha(np.full(len(c.taus), -1))
+    assert np.all(_inside(c, np.full(len(c.taus), math.sqrt(2 * math.log(2) / math.pi) * B)))
+    assert c.adev[0] == pytest.approx(0.664 * B, rel=0.02)
 
 
 def test_gauss_markov_signature_peak():
@@ -151,8 +166,9 @@ def test_fit_intervals_are_honest_quick():
 @pytest.mark.slow
 def test_fit_intervals_are_honest():
     """RMS of (estimate - truth) / (its 68 % half-width) over 60 records: 1 for honest
-    intervals; accepted 0.7 to 1.4 (the chi-square 99.9 % range of 60 draws is 0.77-1.25,
-    widened for the bias of a few percent of the flicker generator at the smallest tau)."""
+    intervals; accepted 0.7 to 1.4 (the chi-square 99.9 % range of 60 draws is 0.77-1.25).
+    Measured: 1.08, 0.98, 0.82, 0.84 for Q, N, B, K (N was 1.55 while the generator's
+    flicker was point samples of h/f, 19 % above the IEEE 952 floor at one sample)."""
     z = _z_scores(60, 6)
     rms = np.sqrt((z ** 2).mean(axis=0))
     assert np.all((rms > 0.7) & (rms < 1.4)), rms
