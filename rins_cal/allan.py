@@ -93,7 +93,12 @@ _BASIS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 _ALPHA = {"Q": 2, "N": 0, "B": -1, "K": -2, "R": -2, "GM": -1}
 #: correlation of the overlapping variance estimates at neighbouring octaves, per noise type
 #: (Monte Carlo, 300 records of 2^15 samples each: white PM ~0.1, white FM 0.52, flicker FM
-#: 0.67, random walk FM 0.88; lag 2 about the square)
+#: 0.67, random walk FM 0.88; lag 2 about the square). Known limit of the chain: for white
+#: FM the exact (Gaussian, long record) correlations of lags 1, 2, 3 are 0.53, 0.19, 0.07,
+#: not 0.52, 0.27, 0.14 (150 records of 6 h: 0.5, 0.11, -0.01), and for white PM 0.40, 0.51,
+#: 0.51; with the m = 1 variance 1.2x the edf's (quantisation mixed into white noise), the
+#: chain's Q and N intervals are 1.18x and 1.13x narrower than their scatter before
+#: INTERVAL_INFLATION, B and K's 1.01x and 1.07x (the sandwich with the records' covariance)
 _RHO_OCTAVE = {2: 0.1, 0: 0.52, -1: 0.67, -2: 0.88}
 #: factor on the least-squares intervals for the correlation of neighbouring octaves
 #: (measured, see the module docstring)
