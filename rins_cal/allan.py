@@ -54,8 +54,9 @@ the correlation of neighbouring octaves is put into the fit as a chain (generali
 squares, ``_RHO_OCTAVE``, measured by Monte Carlo), and ``INTERVAL_INFLATION`` = 1.25
 widens the intervals by the factor still measured by Monte Carlo on records of white,
 bias-instability and random-walk noise with quantisation
-(``tests/test_allan.py::test_fit_intervals_are_honest``: RMS of the standardised errors
-1.2-1.3 before it, for 24 h records). Terms seen only in the last two or three octaves
+(``tests/test_allan.py::test_fit_intervals_are_honest``, 60 records of 6 h at 10 Hz: the
+standard deviation of (estimate - truth) / half-width is 1.31, 1.20, 1.02, 1.04 for
+Q^2, N^2, B^2, K^2 without the factor; the RMS with it 1.08, 0.98, 0.82, 0.84). Terms seen only in the last two or three octaves
 (a few clusters, skewed chi-square) remain up to 2x too confident; the Gauss-Markov
 reading's intervals are widened by ``GM_INTERVAL_INFLATION`` = 3. A coefficient at its bound (0) is
 reported as an upper limit. ``chi2 / dof`` of the fit is its health: far above 1 means the
@@ -92,7 +93,12 @@ _BASIS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 _ALPHA = {"Q": 2, "N": 0, "B": -1, "K": -2, "R": -2, "GM": -1}
 #: correlation of the overlapping variance estimates at neighbouring octaves, per noise type
 #: (Monte Carlo, 300 records of 2^15 samples each: white PM ~0.1, white FM 0.52, flicker FM
-#: 0.67, random walk FM 0.88; lag 2 about the square)
+#: 0.67, random walk FM 0.88; lag 2 about the square). Known limit of the chain: for white
+#: FM the exact (Gaussian, long record) correlations of lags 1, 2, 3 are 0.53, 0.19, 0.07,
+#: not 0.52, 0.27, 0.14 (150 records of 6 h: 0.5, 0.11, -0.01), and for white PM 0.40, 0.51,
+#: 0.51; with the m = 1 variance 1.2x the edf's (quantisation mixed into white noise), the
+#: chain's Q and N intervals are 1.18x and 1.13x narrower than their scatter before
+#: INTERVAL_INFLATION, B and K's 1.01x and 1.07x (the sandwich with the records' covariance)
 _RHO_OCTAVE = {2: 0.1, 0: 0.52, -1: 0.67, -2: 0.88}
 #: factor on the least-squares intervals for the correlation of neighbouring octaves
 #: (measured, see the module docstring)
