@@ -39,6 +39,10 @@ static long kernel(const double *dth, const double *dv, long n_smp, double h, do
                    double alt, double irm0, double lat_off, double lon_off, double sc_n, double sc_e) {
     long k = 0, upd = 0;
     (void)upd;
+    /* the static reference: the kernel's moving-base branches are compiled out */
+    const long moving = 0, rstride = 1;
+    const double *ref = 0;
+    (void)ref;
 %(decl)s
 %(body)s
     return upd;
@@ -73,6 +77,10 @@ int main(int argc, char **argv) {
 """
 
 
+#: the kernel's integer sample indices (C long, not double)
+_INDEX = {"jm", "je"}
+
+
 def _translate(src: str) -> tuple[str, str]:
     lines = src.split("\n")
     start = next(i for i, ln in enumerate(lines) if ln.strip() == "q0 = st[0]")
@@ -99,6 +107,8 @@ def _translate(src: str) -> tuple[str, str]:
         s = s.replace("math.sqrt", "sqrt").replace("math.sin", "sin").replace("math.cos", "cos")
         s = re.sub(r"\babs\(", "fabs(", s)
         s = re.sub(r"\b(dth|dv)\[([^,\]]+), (\d)\]", r"\1[3 * (\2) + \3]", s)   # row-major (n, 3)
+        s = re.sub(r"\bref\[([^,\]]+), (\d)\]", r"ref[4 * (\1) + \2]", s)          # row-major (n, 4)
+        s = s.replace(" // ", " / ")                      # integer indices: C's division truncates
         if s.startswith("if upd % every"):
             skip_indent = ind
             continue
@@ -128,7 +138,9 @@ def _translate(src: str) -> tuple[str, str]:
     while stack:
         stack.pop()
         out.append("}")
-    decl = "    double " + ", ".join(sorted(names)) + ";"
+    index = sorted(names & _INDEX)
+    decl = "    double " + ", ".join(sorted(names - _INDEX)) + ";" + (
+        "\n    long " + ", ".join(index) + ";" if index else "")
     return decl, "\n".join("    " + ln for ln in out)
 
 
