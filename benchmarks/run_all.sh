@@ -4,7 +4,8 @@
 # Each script measures its reference in the same run and removes its temporary files; this
 # script also runs them with TMPDIR set to one folder of its own, reports anything left
 # there, and removes it. RUN_ALL_SKIP="bench_design bench_scaling" leaves benchmarks out (the
-# report says so). About 8-10 minutes on a quiet 2-core machine; each script's time is
+# report says so). About 27 minutes on a quiet 2-core machine (measured at 58f55ef), 18 of them the
+# design benchmark's finite-difference reference (RUN_ALL_SKIP=bench_design: about 9); each script's time is
 # printed after its report.
 set -euo pipefail
 cd "$(dirname "$0")/.."
