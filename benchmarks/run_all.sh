@@ -9,7 +9,7 @@
 # printed after its report.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-py="${1:-python}"
+py="${1:-$( [ -x .venv/bin/python ] && echo .venv/bin/python || echo python)}"   # the README's venv when there is one
 out=docs/benchmarks-latest.txt
 tmp="$out.part$$"
 scratch="$(mktemp -d "${TMPDIR:-/tmp}/rins-cal-bench.XXXXXX")"
