@@ -31,15 +31,7 @@ import sys
 import time
 
 import numpy as np
-
-
-def _best(fn, repeat):
-    ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return min(ts), float(np.median(ts))
+from _timing import best_of
 
 
 def _command(data, sc, repeat):
@@ -76,7 +68,7 @@ def _command(data, sc, repeat):
     from rins_cal.scenario import load_scenario
     seg = data.meta.get("segments") or {}
     model = FilterModel.from_table(load_scenario("jo2023").errors, systematic=1 in seg.get("kind", []), fold=True)
-    t_lib, _ = _best(lambda: align(d2, model), repeat)
+    t_lib = best_of(lambda: align(d2, model), repeat).wall
     return {"wall": min(walls), "cpu": min(cpus), "library": t_lib, "bare": t_bare}
 
 
@@ -94,11 +86,12 @@ def measure(repeat: int = 3) -> dict:
     field_n = sc.field_n()
     model = FilterModel.from_table(sc.errors)
     simulate(sc, duration=10.0, field_n=field_n)                      # compile
-    t_sim, _ = _best(lambda: simulate(sc, duration=3600.0, field_n=field_n), 1)
+    t_sim = best_of(lambda: simulate(sc, duration=3600.0, field_n=field_n), 1).wall
     data = simulate(sc, duration=3600.0, field_n=field_n)
     align(data, model, duration=20.0)                                  # compile the kernels
     res = align(data, model)
-    t_align, t_align_med = _best(lambda: align(data, model), repeat)
+    _t = best_of(lambda: align(data, model), repeat)
+    t_align, t_align_med = _t.wall, _t.median
 
     kf = KalmanFilter(dim_x=12, dim_z=3)
     f = np.eye(12)
@@ -113,11 +106,11 @@ def measure(repeat: int = 3) -> dict:
             kf.predict(F=f, Q=q)
             kf.update(np.zeros(3))
 
-    t_floor, _ = _best(floor, repeat)
+    t_floor = best_of(floor, repeat).wall
     model30 = FilterModel.from_table(study_scenario("jo2023-16", sources=(
         "gyro_bias", "accel_bias", "gyro_random_walk", "gyro_scale_factor", "gyro_misalignment",
         "accel_scale_factor", "accel_misalignment")).errors, systematic=True)
-    t_sys, _ = _best(lambda: align(data, model30), 1)
+    t_sys = best_of(lambda: align(data, model30), 1).wall
 
     class DirectExpm:
         def __init__(self, a_nav, qc):
@@ -133,7 +126,7 @@ def measure(repeat: int = 3) -> dict:
     orig = fine.Discretiser
     fine.Discretiser = DirectExpm
     try:
-        t_direct, _ = _best(lambda: align(data, model), 1)
+        t_direct = best_of(lambda: align(data, model), 1).wall
     finally:
         fine.Discretiser = orig
 
@@ -142,7 +135,7 @@ def measure(repeat: int = 3) -> dict:
     from rins_cal.moving_truth import simulate_moving
     moored = simulate_moving(sc, load_motion("moored-5deg-8s"), duration=3600.0)
     align(moored, model, duration=400.0)                               # compile the coarse kernel
-    t_moored, _ = _best(lambda: align(moored, model), max(1, repeat - 1))
+    t_moored = best_of(lambda: align(moored, model), max(1, repeat - 1)).wall
     cmd_m = _command(moored, sc, max(1, repeat - 1))
 
     out = {"samples": data.n, "rate_hz": data.rate_hz, "updates": n_upd, "align_s": t_align,

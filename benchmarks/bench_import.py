@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import fresh
 
 
 def _static_log(hours: float, rate: float):
@@ -41,15 +42,6 @@ def _static_log(hours: float, rate: float):
     dv = f + 1e-5 * rng.standard_normal((n, 3))
     meta = {"site": {"lat": lat, "lon": lon, "alt": alt}, "date": "2023-01-01"}
     return ImuData(dth, dv, None, None, None, rate, meta)
-
-
-def _fresh(cmd) -> float:
-    t = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "rins_cal.cli", *cmd], capture_output=True, text=True)
-    dt = time.perf_counter() - t
-    if r.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stderr}")
-    return dt
 
 
 def main(argv=None) -> int:
@@ -86,7 +78,7 @@ def main(argv=None) -> int:
         np.savetxt(tmp / "ref.txt", cols, fmt="%.17g", delimiter=",")
         t_savetxt = (time.perf_counter() - t) * data.n / k
         del data, cols
-        t_import = _fresh(["import", str(log), "--mapping", str(mapping), "-o", str(tmp / "imp.npz")])
+        t_import = fresh(["import", str(log), "--mapping", str(mapping), "-o", str(tmp / "imp.npz")])
         t = time.perf_counter()
         raw = log.read_bytes()
         t_bytes = time.perf_counter() - t

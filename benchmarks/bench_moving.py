@@ -24,15 +24,7 @@ from rins_cal.moving_truth import simulate_moving
 from rins_cal.navigate import navigate
 from rins_cal.scenario import load_scenario
 from rins_cal.simulate import simulate
-
-
-def _best(fn, repeat):
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
+from _timing import best_of
 
 
 def main(argv=None) -> int:
@@ -49,10 +41,10 @@ def main(argv=None) -> int:
     from dataclasses import replace
     record = replace(moored, meta={k: v for k, v in moored.meta.items() if k != "motion"})   # a user's record
     navigate(record, output_step=1.0)
-    t_rec = _best(lambda: navigate(record, output_step=1.0), a.repeat)
-    t_held = _best(lambda: navigate(moored, output_step=1.0), max(1, a.repeat - 1))
-    t_static = _best(lambda: navigate(static, output_step=1.0), a.repeat)
-    t_ref = _best(lambda: navigate(moored, output_step=1.0, vertical="reference"), max(1, a.repeat - 1))
+    t_rec = best_of(lambda: navigate(record, output_step=1.0), a.repeat).wall
+    t_held = best_of(lambda: navigate(moored, output_step=1.0), max(1, a.repeat - 1)).wall
+    t_static = best_of(lambda: navigate(static, output_step=1.0), a.repeat).wall
+    t_ref = best_of(lambda: navigate(moored, output_step=1.0, vertical="reference"), max(1, a.repeat - 1)).wall
     n = moored.n
     print(f"strapdown on a moving base, {n} samples at {sc.rate_hz:g} Hz ({a.hours:g} h), best of {a.repeat}")
     print("| run | time [s] | samples/s |")

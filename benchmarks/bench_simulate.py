@@ -37,6 +37,7 @@ import tempfile
 import time
 
 import numpy as np
+from _timing import best_of
 
 from rins_cal import units
 from rins_cal.scenario import load_scenario
@@ -54,17 +55,6 @@ def realistic(errors):
     e.gyro_quantum, e.accel_quantum = 1.5 * units.ARCSEC, 1e-5
     e.accel_vrw = 10 * units.UG
     return e
-
-
-def best_of(fn, repeat):
-    """(best wall time, best CPU time of this process)."""
-    wall, cpu = float("inf"), float("inf")
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall = min(wall, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
-    return wall, cpu
 
 
 _AT_REVISION = """
@@ -139,7 +129,8 @@ def main(argv=None):
     print("|---|---|---|---|")
     rows = {}
     for label, errors in cases:
-        wall, cpu = best_of(lambda: simulate(preset, errors, duration=duration, field_n=field), args.repeat)
+        _t = best_of(lambda: simulate(preset, errors, duration=duration, field_n=field), args.repeat)
+        wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
 
@@ -164,7 +155,8 @@ def main(argv=None):
     for label, tt, bs in real_cases:
         kw = dict(duration=duration, field_n=field, turntable=tt, base=bs, timing=timing)
         simulate(preset, e_real, **{**kw, "duration": 60.0})
-        wall, cpu = best_of(lambda: simulate(preset, e_real, **kw), args.repeat)
+        _t = best_of(lambda: simulate(preset, e_real, **kw), args.repeat)
+        wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
 
@@ -177,13 +169,15 @@ def main(argv=None):
                     ("(m) moored-5deg-8s, every new sensor error", e_real)]
     for label, errors in moving_cases:
         simulate_moving(preset, motion, errors, duration=60.0)
-        wall, cpu = best_of(lambda: simulate_moving(preset, motion, errors, duration=duration), args.repeat)
+        _t = best_of(lambda: simulate_moving(preset, motion, errors, duration=duration), args.repeat)
+        wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
     n_ref = n // 10
     tl = preset.scheme.timeline(duration)
     m_ref = motion.with_mean(preset.mat_nb)
-    wall_np, cpu_np = best_of(lambda: ideal_increments(m_ref, preset.site, n_ref, preset.rate_hz, tl), 1)
+    _t = best_of(lambda: ideal_increments(m_ref, preset.site, n_ref, preset.rate_hz, tl), 1)
+    wall_np, cpu_np = _t.wall, _t.cpu
     rows["numpy moving"] = (wall_np * n / n_ref, cpu_np * n / n_ref)
     print(f"| reference: moving_truth.ideal_increments (plain numpy dense kinematics, the former "
           f"simulate --motion), first tenth scaled | {n_ref / wall_np / 1e6:.2f} M | {n_ref / cpu_np / 1e6:.2f} M | "
@@ -203,12 +197,14 @@ def main(argv=None):
     _draws(run_rng(preset.seed, 0, NOISE_STREAM), 1, sink[:10])
     floors = {}
     for k in (6, 18):
-        wall_k, cpu_k = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
+        _t = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
+        wall_k, cpu_k = _t.wall, _t.cpu
         floors[k] = wall_k
         print(f"| floor: the simulator's normal draws alone, {k} a sample, one thread | {n / wall_k / 1e6:.2f} M | "
               f"{n / cpu_k / 1e6:.2f} M | {wall_k:.3f} s |")
 
-    wall_ref, cpu_ref = best_of(noise_only, args.repeat)
+    _t = best_of(noise_only, args.repeat)
+    wall_ref, cpu_ref = _t.wall, _t.cpu
     print(f"| reference: numpy white noise alone, 6 normals a sample | {n / wall_ref / 1e6:.2f} M | "
           f"{n / cpu_ref / 1e6:.2f} M | {wall_ref:.3f} s |")
     if args.against:
@@ -228,7 +224,7 @@ def main(argv=None):
               f"{cpu_old / rows[cases[1][0]][1]:.2f}x (CPU); outputs over the first 2 h "
               + ("bit-identical" if same else f"DIFFER (members {', '.join(k for k, v in diff.items() if not v)}; "
                                                f"max |difference| of the increments {dmax:.3g})"))
-    t_tl, _ = best_of(lambda: preset.scheme.timeline(100 * units.HOUR), 3)
+    t_tl = best_of(lambda: preset.scheme.timeline(100 * units.HOUR), 3).wall
     line = f"scheme timeline for 100 h ({len(preset.scheme.timeline(100 * units.HOUR))} segments): {t_tl:.3f} s"
     print(line)
     last = rows[cases[1][0]][0]

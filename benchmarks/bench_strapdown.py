@@ -22,17 +22,7 @@ from rins_cal import units
 from rins_cal.navigate import navigate, navigate_reference
 from rins_cal.scenario import load_scenario
 from rins_cal.simulate import simulate
-
-
-def best_of(fn, repeat):
-    """(best wall time, best CPU time of this process, last result)."""
-    wall, cpu, out = float("inf"), float("inf"), None
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = fn()
-        wall = min(wall, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
-    return wall, cpu, out
+from _timing import best_of
 
 
 def c_reference(data, repeat):
@@ -82,7 +72,8 @@ def c_reference(data, repeat):
         return st
 
     kernel()
-    t_k, _, st_k = best_of(kernel, repeat)
+    _t = best_of(kernel, repeat)
+    t_k, st_k = _t.wall, _t.out
     d = np.abs(st_c - st_k[:12])
     return t_c, (float(d[:4].max()), float(d[4:8].max()), float(d[8:10].max()), float(d[11] / abs(st_k[11]))), t_k
 
@@ -96,10 +87,11 @@ def main(argv=None):
     sc = load_scenario("jo2023")
     data = simulate(sc, duration=args.hours * units.HOUR)
     navigate(data, output_step=1.0)                                    # compile / load the cache
-    t_k, c_k, res = best_of(lambda: navigate(data, output_step=1.0), args.repeat)
+    _t = best_of(lambda: navigate(data, output_step=1.0), args.repeat)
+    t_k, c_k, res = _t.wall, _t.cpu, _t.out
     n_ref = min(args.ref_samples, data.n)
-    t_r, c_r, ref = best_of(lambda: navigate_reference(data, n_samples=n_ref, output_step=1.0),
-                            max(1, args.repeat // 2))
+    _t = best_of(lambda: navigate_reference(data, n_samples=n_ref, output_step=1.0), max(1, args.repeat // 2))
+    t_r, c_r, ref = _t.wall, _t.cpu, _t.out
     m = len(ref.time)
     agree = np.abs(ref.pos_err - res.pos_err[:m]).max()
     rate_k = data.n / t_k
