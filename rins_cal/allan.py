@@ -24,20 +24,23 @@ each tau is the mean of all stops' second differences (each stop weighted by its
 terms), and its degrees of freedom are the sum of the stops' (independent stops). A static
 unit is one segment, the whole record.
 
-**Confidence.** The equivalent degrees of freedom (edf) at each tau are Greenhall's
-(:func:`allantools.edf_greenhall`, overlapping ADEV) for the noise type that dominates
-there in the fitted model (quantisation alpha = 2, white alpha = 0, bias instability
-alpha = -1, rate random walk and ramp alpha = -2); the interval of the deviation is the
-chi-square one, :func:`allantools.confidence_interval`. ``clusters`` is the number of
-independent clusters, floor(n / m) summed over the stops.
+**Confidence.** The equivalent degrees of freedom (edf) at each tau: before a fit,
+Greenhall's (:func:`allantools.edf_greenhall`, overlapping ADEV) for the noise type of each
+tau (quantisation alpha = 2, white alpha = 0, bias instability alpha = -1, rate random walk
+and ramp alpha = -2); after a fit, 2 model^2 / var from the exact covariance of the
+estimates under the fitted model (below), which also covers mixed noise types and the
+strided estimator. The interval of the deviation is the chi-square one,
+:func:`allantools.confidence_interval`. ``clusters`` is the number of independent clusters,
+floor(n / m) summed over the stops.
 
 **Fit.** IEEE Std 952 (Annex C), the Allan variance of the rate
 
     sigma^2(tau) = 3 Q^2 / tau^2 + N^2 / tau + (2 ln 2 / pi) B^2 + K^2 tau / 3 [+ R^2 tau^2 / 2]
 
 is linear in (Q^2, N^2, B^2, K^2, R^2): weighted least squares with every coefficient >= 0
-(:func:`scipy.optimize.lsq_linear`), weights 1 / var(sigma^2) = edf / (2 model^2) taken from
-the model itself and iterated (weights from the noisy estimates would bias the fit low).
+(:func:`scipy.optimize.lsq_linear`), generalised least squares with the covariance of the
+estimates taken from the model itself and iterated (weights from the noisy estimates would
+bias the fit low); the first pass uses Greenhall's edf and no correlation.
 Signatures (SPEC): white noise slope -1/2, N read at tau = 1 s; rate random walk slope +1/2,
 K read at tau = 3 s; quantisation slope -1, Q = q / sqrt(12); bias instability flat at
 0.664 B. The Gauss-Markov reading replaces the flat B term by a first-order Gauss-Markov
@@ -47,17 +50,22 @@ bias (stationary sigma, correlation time T_c),
 
 (peak 0.618 sigma at tau = 1.89 T_c), fitted over T_c on a grid refined by a 1-d search.
 
-Intervals of the coefficients come from the weighted least squares covariance; the
-variances at the octave cluster times are treated as independent. They are not exactly
-(the overlapping estimates of neighbouring octaves are positively correlated), and
-the correlation of neighbouring octaves is put into the fit as a chain (generalised least
-squares, ``_RHO_OCTAVE``, measured by Monte Carlo), and ``INTERVAL_INFLATION`` = 1.25
-widens the intervals by the factor still measured by Monte Carlo on records of white,
-bias-instability and random-walk noise with quantisation
-(``tests/test_allan.py::test_fit_intervals_are_honest``, 60 records of 6 h at 10 Hz: the
-standard deviation of (estimate - truth) / half-width is 1.31, 1.20, 1.02, 1.04 for
-Q^2, N^2, B^2, K^2 without the factor; the RMS with it 1.08, 0.98, 0.82, 0.84). Terms seen only in the last two or three octaves
-(a few clusters, skewed chi-square) remain up to 2x too confident; the Gauss-Markov
+Intervals of the coefficients come from the generalised least squares covariance with the
+**exact covariance of the variance estimates** (:func:`basis_covariance`): the estimates at
+all cluster times are quadratic forms of one Gaussian phase record, so with the generalised
+covariance G of each IEEE 952 term (white phase, white rate, flicker rate, rate random walk:
+:func:`_gencov`) Cov(avar_a, avar_b) is a sum over pairs of second differences of
+2 C_ab^2 (Isserlis), counted exactly for the estimator as computed (its strides, each
+segment with its own mean, pooled over segments) and weighted by the fitted coefficients;
+it is iterated with the fit. It reproduces Greenhall's edf on the diagonal (within 2 % for
+white rate, flicker and random walk beyond one sample), the Monte Carlo correlations of
+neighbouring octaves, and mixed noise types (quantisation in white noise) that a one-type
+edf misses. No factor is applied: over 150 records of 6 h at 10 Hz of white noise, flicker,
+random walk and quantisation (tests/allan_noise.py), the standard deviation of
+(estimate - truth) / sigma is 1.01, 1.01, 0.95, 0.97 for Q^2, N^2, B^2, K^2
+(the Monte Carlo chain of neighbour correlations used before needed a factor 1.25).
+Terms seen only in the last two or three octaves (a few clusters, skewed chi-square) can
+still be too confident; the Gauss-Markov
 reading's intervals are widened by ``GM_INTERVAL_INFLATION`` = 3. A coefficient at its bound (0) is
 reported as an upper limit. ``chi2 / dof`` of the fit is its health: far above 1 means the
 model does not describe the data (a sinusoid, a thermal transient, a missing term).
@@ -77,7 +85,7 @@ from . import units
 from .config import InputError
 
 __all__ = ["AllanCurve", "Term", "NoiseFit", "AxisAnalysis", "AllanResult", "allan_curve", "fit_ieee952",
-           "gm_avar", "stop_segments", "analyse", "TERMS", "plot_allan", "INTERVAL_INFLATION",
+           "gm_avar", "stop_segments", "analyse", "TERMS", "plot_allan", "basis_covariance",
            "GM_INTERVAL_INFLATION"]
 
 #: IEEE 952 terms, in order, and the Allan variance each contributes per unit coefficient^2
@@ -91,19 +99,7 @@ _BASIS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 }
 #: power-law noise exponent alpha (S_y ~ f^alpha) each term stands for (Greenhall's edf)
 _ALPHA = {"Q": 2, "N": 0, "B": -1, "K": -2, "R": -2, "GM": -1}
-#: correlation of the overlapping variance estimates at neighbouring octaves, per noise type
-#: (Monte Carlo, 300 records of 2^15 samples each: white PM ~0.1, white FM 0.52, flicker FM
-#: 0.67, random walk FM 0.88; lag 2 about the square). Known limit of the chain: for white
-#: FM the exact (Gaussian, long record) correlations of lags 1, 2, 3 are 0.53, 0.19, 0.07,
-#: not 0.52, 0.27, 0.14 (150 records of 6 h: 0.5, 0.11, -0.01), and for white PM 0.40, 0.51,
-#: 0.51; with the m = 1 variance 1.2x the edf's (quantisation mixed into white noise), the
-#: chain's Q and N intervals are 1.18x and 1.13x narrower than their scatter before
-#: INTERVAL_INFLATION, B and K's 1.01x and 1.07x (the sandwich with the records' covariance)
-_RHO_OCTAVE = {2: 0.1, 0: 0.52, -1: 0.67, -2: 0.88}
-#: factor on the least-squares intervals for the correlation of neighbouring octaves
-#: (measured, see the module docstring)
-INTERVAL_INFLATION = 1.25
-#: the same for the Gauss-Markov reading (sigma, tau_c), whose linearised intervals were
+#: factor on the Gauss-Markov reading's intervals (sigma, tau_c), whose linearised intervals were
 #: about 3x narrower than the scatter over the axes of simulated records
 #: (tests/test_allan.py::test_simulator_processes_recovered)
 GM_INTERVAL_INFLATION = 3.0
@@ -127,10 +123,13 @@ class AllanCurve:
     rate_hz: float
     edf: np.ndarray = None
     alpha: np.ndarray = None
+    strides: np.ndarray = None      # start-point stride of each tau's estimator (1: every start point)
 
     def __post_init__(self):
         if self.alpha is None:
             self.alpha = np.zeros(len(self.taus), dtype=int)
+        if self.strides is None:
+            self.strides = np.ones(len(self.taus), dtype=np.int64)
         if self.edf is None:
             self.set_alpha(self.alpha)
 
@@ -235,7 +234,7 @@ def allan_curve(increments: np.ndarray, rate_hz: float, segments: Sequence[tuple
     keep = n_terms > 0
     taus = ms[keep] * tau0
     return AllanCurve(taus, sum_sq[keep] / n_terms[keep] / (2.0 * taus ** 2), n_terms[keep], clusters[keep],
-                      lengths, float(rate_hz))
+                      lengths, float(rate_hz), strides=strides[keep])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -310,61 +309,191 @@ class NoiseFit:
         return {n: c * _BASIS[n](tau) for n, c in zip(self.names, self.coef)}
 
 
-def _octave_correlation(alpha: np.ndarray) -> np.ndarray:
-    """Correlation of the variance estimates at octave-spaced cluster times: a chain with
-    the neighbour correlation of the noise type dominating each step (measured by Monte
-    Carlo for the overlapping estimator, see ``_RHO_OCTAVE``); lag k is the product of its
-    k steps."""
-    rho = np.array([_RHO_OCTAVE[int(a)] for a in alpha])
-    step = np.sqrt(rho[:-1] * rho[1:])
-    logc = np.concatenate([[0.0], np.cumsum(np.log(step))])
-    return np.exp(-np.abs(logc[:, None] - logc[None, :]))
+# ------------------------------------------------- the covariance of the estimates
+#: terms whose estimates' covariance is modelled (R, a deterministic ramp, adds none)
+_COV_TERMS = ("Q", "N", "B", "K")
+_LAG_FULL = 6                   # octaves apart up to which every start-point offset is summed
 
 
-@functools.lru_cache(maxsize=256)
-def _correlation_factor(alpha: tuple) -> np.ndarray:
-    """Cholesky factor of :func:`_octave_correlation` (the fits ask for the same noise
-    types hundreds of times)."""
-    return np.linalg.cholesky(_octave_correlation(np.asarray(alpha)))
+def _gencov(term: str, h: np.ndarray, tau0: float) -> np.ndarray:
+    """Generalised covariance of the phase x (the summed increments) per unit coefficient^2,
+    at lags of ``h`` samples: the function G with Cov(sum a_i x_i, sum b_j x_j) =
+    sum a_i b_j G(t_i - t_j) for combinations that annihilate straight lines (second
+    differences do). White phase (Q) G = [h = 0]; white rate (N) G = -|t| / 2 (x a Brownian
+    motion); flicker rate (B) G = t^2 ln|t| / (2 pi) (order-1 intrinsic function; its
+    4 ln2 / (2 pi) = (2 ln2 / pi) per B^2 is the IEEE 952 floor); rate random walk (K)
+    G = |t|^3 / 12 (x an integrated Brownian motion). (Reference form of :func:`_pair_c`.)"""
+    h = np.asarray(h)
+    if term == "Q":
+        return (h == 0).astype(float)
+    t = np.abs(h * tau0)
+    if term == "N":
+        return -0.5 * t
+    if term == "K":
+        return t ** 3 / 12.0
+    out = np.zeros(t.shape)
+    nz = t > 0
+    out[nz] = t[nz] ** 2 * np.log(t[nz]) / (2.0 * math.pi)
+    return out
 
 
-def _whiten(A, y, sd, alpha):
-    # numpy's solve on the small factor: scipy's solve_triangular costs about 2.5 ms a call
-    # here (its array-API wrapper), 1300 calls a six-axis analysis
-    L = _correlation_factor(tuple(int(a) for a in alpha))
-    rhs = np.column_stack([A / sd[:, None], y / sd])
+@numba.njit(cache=True, nogil=True)
+def _pair_c(delta, ma, mb, tau0, with_q):
+    """``(4, len(delta))``: covariance per unit coefficient^2 of (Q, N, B, K) of the second
+    difference of cluster size ``ma`` at 0 and that of ``mb`` at ``delta`` (samples):
+    sum_uv w_u w_v G(delta + v mb - u ma), G of :func:`_gencov`."""
+    w = (1.0, -2.0, 1.0)
+    out = np.zeros((4, delta.shape[0]))
+    inv2pi = 1.0 / (2.0 * np.pi)
+    for k in range(delta.shape[0]):
+        cq = cn = cb = ck = 0.0
+        for u in range(3):
+            for v in range(3):
+                h = delta[k] + v * mb - u * ma
+                ww = w[u] * w[v]
+                if h == 0:
+                    cq += ww
+                    continue
+                t = abs(h) * tau0
+                cn -= 0.5 * ww * t
+                cb += ww * t * t * np.log(t) * inv2pi
+                ck += ww * t * t * t / 12.0
+        out[0, k] = cq if with_q else 0.0
+        out[1, k] = cn
+        out[2, k] = cb
+        out[3, k] = ck
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_count(k, r, na, nb):
+    """Number of pairs (i of a, j of b) with j r - i = k, 0 <= i < na, 0 <= j < nb."""
+    out = np.zeros(k.shape[0])
+    for q in range(k.shape[0]):
+        lo = max(0, -((-k[q]) // r))
+        hi = min(nb - 1, (na - 1 + k[q]) // r)
+        if hi >= lo:
+            out[q] = hi - lo + 1
+    return out
+
+
+def _n_starts(n: int, m: int, s: int) -> int:
+    """Second differences of cluster size m at stride s in a segment of n samples."""
+    return max(0, -(-(n + 1) // s) - 2 * (m // s))
+
+
+def _pair_moments(ma, sa, mb, sb, lengths, counts, tau0) -> np.ndarray:
+    """``(4, 4)``: sum over the segments and over the pairs of second differences (i of a,
+    stride ``sa`` <= ``sb``; j of b) of 2 C^t_ij C^t'_ij, C^t the covariance of the two
+    differences per unit coefficient^2 of term t (Isserlis: Cov(d_i^2, d_j^2) = 2 C_ij^2).
+    The differences of a start ``sa`` apart (k = offset / sa); for each offset the number of
+    pairs in a segment of n samples is counted exactly. Summed over offsets where C can
+    matter: the windows overlap, plus 4 windows of b either side (the flicker's C falls as
+    offset^-2 there: a tail below 1e-3). Pairs more than ``_LAG_FULL`` octaves apart take every
+    g-th offset (g = 2^(lag - _LAG_FULL)), weighted g, and no white-phase part (it lives on
+    coinciding points, a few in 10^4 of such a pair's sum)."""
+    r = sb // sa
+    lag = int(round(abs(math.log2(mb / ma))))
+    g = 1 << max(0, lag - _LAG_FULL)
+    tail = 4 * max(ma, mb)
+    k = np.arange(-((2 * ma + tail) // sa), (2 * mb + tail) // sa + 1, g, dtype=np.int64)
+    C = _pair_c(k * sa, ma, mb, tau0, g == 1)
+    mult = np.zeros(len(k))
+    for n, c in zip(lengths, counts):
+        na, nb = _n_starts(int(n), ma, sa), _n_starts(int(n), mb, sb)
+        if na and nb:
+            mult += c * _pair_count(k, r, na, nb)
+    return 2.0 * g * np.einsum("k,ik,jk->ij", mult, C, C)
+
+
+@functools.lru_cache(maxsize=32)
+def _basis_cov_cached(ms: tuple, strides: tuple, lengths: tuple, counts: tuple, tau0: float) -> np.ndarray:
+    T = len(ms)
+    nt = np.array([sum(c * _n_starts(n, m, s) for n, c in zip(lengths, counts)) for m, s in zip(ms, strides)], float)
+    M = np.zeros((T, T, len(_COV_TERMS), len(_COV_TERMS)))
+    for a in range(T):
+        for b in range(a, T):
+            lo, hi = (a, b) if strides[a] <= strides[b] else (b, a)
+            P = _pair_moments(ms[lo], strides[lo], ms[hi], strides[hi], lengths, counts, tau0)
+            M[a, b] = M[b, a] = P / (nt[a] * nt[b] * 4.0 * (ms[a] * tau0) ** 2 * (ms[b] * tau0) ** 2)
+    M.flags.writeable = False
+    return M
+
+
+def basis_covariance(curve: AllanCurve) -> np.ndarray:
+    """``(T, T, 4, 4)`` with Cov(avar_a, avar_b) = sum_tt' theta_t theta_t' M[a, b, t, t'] for
+    Gaussian noise of coefficients theta = (Q^2, N^2, B^2, K^2): exact for the estimator as
+    computed (its strides, each segment with its own mean, pooled), up to the truncations of
+    :func:`_pair_moments`. Depends on the cluster sizes, strides and segment lengths only
+    (cached: the six axes of one dataset share it)."""
+    ms = tuple(int(m) for m in np.rint(curve.taus * curve.rate_hz))
+    lengths, counts = np.unique(curve.segment_lengths, return_counts=True)
+    return _basis_cov_cached(ms, tuple(int(s) for s in curve.strides), tuple(int(n) for n in lengths),
+                             tuple(int(c) for c in counts), 1.0 / curve.rate_hz)
+
+
+def _estimate_cov(M: np.ndarray, names: Sequence[str], coef: np.ndarray, floor_var: np.ndarray) -> np.ndarray:
+    """Covariance of the variance estimates under the fitted model ``coef`` (of ``names``);
+    each variance at least ``floor_var``."""
+    theta = np.zeros(len(_COV_TERMS))
+    for n, c in zip(names, coef):
+        if n in _COV_TERMS:
+            theta[_COV_TERMS.index(n)] = max(float(c), 0.0)
+    V = np.einsum("abij,i,j->ab", M, theta, theta)
+    d = np.sqrt(np.maximum(np.diag(V), 1e-300))
+    R = V / np.outer(d, d)
+    np.fill_diagonal(R, 1.0)
+    sd = np.sqrt(np.maximum(np.diag(V), floor_var))
+    return R * np.outer(sd, sd)
+
+
+def _factor(V: np.ndarray) -> np.ndarray:
+    """Cholesky factor of a covariance; the truncations can leave it a hair off positive
+    definite: eigenvalues then clipped at 1e-9 of the largest (relative to the diagonal)."""
+    d = np.sqrt(np.diag(V))
+    R = V / np.outer(d, d)
+    try:
+        return np.linalg.cholesky(R) * d[:, None]
+    except np.linalg.LinAlgError:
+        w, U = np.linalg.eigh(R)
+        R = (U * np.maximum(w, 1e-9 * w.max())) @ U.T
+        return np.linalg.cholesky(R) * d[:, None]
+
+
+def _whiten(A, y, L):
+    rhs = np.column_stack([A, y])
     out = np.linalg.solve(L, rhs)
     return out[:, :-1], out[:, -1]
 
 
-def _lsq(A, y, sd, alpha):
-    """Generalised least squares with every coefficient >= 0."""
+def _lsq(A, y, L):
+    """Generalised least squares (covariance L L^T) with every coefficient >= 0."""
     from scipy.optimize import lsq_linear
 
-    Aw, yw = _whiten(A, y, sd, alpha)
+    Aw, yw = _whiten(A, y, L)
     scale = np.linalg.norm(Aw, axis=0)
     scale[scale == 0] = 1.0
     res = lsq_linear(Aw / scale, yw, bounds=(0.0, np.inf), method="bvls")
     return res.x / scale
 
 
-def _cov(A, sd, alpha):
-    Aw, _ = _whiten(A, np.zeros(len(sd)), sd, alpha)
+def _cov(A, L):
+    Aw, _ = _whiten(A, np.zeros(A.shape[0]), L)
     scale = np.linalg.norm(Aw, axis=0)
     scale[scale == 0] = 1.0
     info = (Aw / scale).T @ (Aw / scale)
     return np.linalg.pinv(info) / np.outer(scale, scale)
 
 
-def _chi2(r, sd, alpha):
-    _, rw = _whiten(np.zeros((len(r), 1)), r, sd, alpha)
+def _chi2(r, L):
+    _, rw = _whiten(np.zeros((len(r), 1)), r, L)
     return float(rw @ rw)
 
 
 def _term(name, c, var) -> Term:
     """A coefficient from its square ``c`` with variance ``var`` (intervals mapped through
     sqrt); an upper limit when ``c`` is not above zero at 95 %."""
-    s = math.sqrt(max(var, 0.0)) * INTERVAL_INFLATION
+    s = math.sqrt(max(var, 0.0))
     root = lambda v: math.sqrt(max(v, 0.0))  # noqa: E731
     return Term(name, root(c), root(c - _Z68 * s), root(c + _Z68 * s), root(c - _Z95 * s), root(c + _Z95 * s),
                 upper_limit=bool(c - _Z95 * s <= 0.0))
@@ -381,24 +510,26 @@ def fit_ieee952(curve: AllanCurve, terms: Sequence[str] = ("Q", "N", "B", "K"), 
         raise ValueError("the Allan variance is zero at every tau (constant increments)")
     floor = 1e-12 * float(y.max())
     model = np.maximum(y, floor)
+    M = basis_covariance(curve)
+    L = np.diag(model * np.sqrt(2.0 / curve.edf))       # first pass: independent, Greenhall's edf
     for _ in range(iterations):
-        sd = model * np.sqrt(2.0 / curve.edf)
-        coef = _lsq(A, y, sd, curve.alpha)
+        coef = _lsq(A, y, L)
         model = np.maximum(A @ coef, np.maximum(1e-3 * y, floor))
-        contrib = A * coef
-        curve.set_alpha([_ALPHA[names[j]] for j in np.argmax(contrib, axis=1)])
-    sd = model * np.sqrt(2.0 / curve.edf)
-    cov = _cov(A, sd, curve.alpha)
-    chi2 = _chi2(y - model, sd, curve.alpha)
+        curve.set_alpha([_ALPHA[names[j]] for j in np.argmax(A * coef, axis=1)])
+        V = _estimate_cov(M, names, coef, 2.0 / curve.edf * np.maximum(1e-3 * y, floor) ** 2)
+        L = _factor(V)
+    cov = _cov(A, L)
+    chi2 = _chi2(y - model, L)
+    curve.edf = np.maximum(2.0 * model ** 2 / np.diag(V), 1e-9)    # exact under the fitted model
     dof = max(1, len(y) - int((coef > 0).sum()))
     out = NoiseFit({n: _term(n, c, cov[j, j]) for j, (n, c) in enumerate(zip(names, coef))}, coef, cov, chi2, dof,
                    names=names)
     if gauss_markov:
-        _fit_gm(out, curve, [n for n in names if n != "B"], sd)
+        _fit_gm(out, curve, [n for n in names if n != "B"], L)
     return out
 
 
-def _fit_gm(fit: NoiseFit, curve: AllanCurve, names: list[str], sd: np.ndarray) -> None:
+def _fit_gm(fit: NoiseFit, curve: AllanCurve, names: list[str], L: np.ndarray) -> None:
     """The Gauss-Markov reading: the flat B term replaced by gm_avar(sigma, T_c); T_c on a
     log grid over the cluster times, then a bounded 1-d search."""
     from scipy.optimize import minimize_scalar
@@ -410,8 +541,8 @@ def _fit_gm(fit: NoiseFit, curve: AllanCurve, names: list[str], sd: np.ndarray) 
 
     def solve(log_tc):
         A = np.column_stack([A0, gm_avar(tau, 1.0, math.exp(log_tc))])
-        c = _lsq(A, y, sd, curve.alpha)
-        return _chi2(A @ c - y, sd, curve.alpha), c, A
+        c = _lsq(A, y, L)
+        return _chi2(A @ c - y, L), c, A
 
     grid = np.linspace(math.log(tau[0] / 4.0), math.log(tau[-1]), 40)
     chi = [solve(g)[0] for g in grid]
@@ -427,10 +558,9 @@ def _fit_gm(fit: NoiseFit, curve: AllanCurve, names: list[str], sd: np.ndarray) 
     h = 1e-4
     dcol = (gm_avar(tau, 1.0, tc * math.exp(h)) - gm_avar(tau, 1.0, tc * math.exp(-h))) / (2 * h)
     J = np.column_stack([A, c[-1] * dcol])
-    cov = _cov(J, sd, curve.alpha)
+    cov = _cov(J, L)
     fit.gm_terms = {n: _term(n, ci, cov[j, j]) for j, (n, ci) in enumerate(zip(names, c[:-1]))}
-    g = GM_INTERVAL_INFLATION / INTERVAL_INFLATION
-    fit.gm_sigma = _term("GM sigma", c[-1], cov[-2, -2] * g ** 2)
+    fit.gm_sigma = _term("GM sigma", c[-1], cov[-2, -2] * GM_INTERVAL_INFLATION ** 2)
     s = math.sqrt(max(cov[-1, -1], 0.0)) * GM_INTERVAL_INFLATION
     ex = lambda z: math.exp(min(z * s, 700.0))  # noqa: E731  (an undetermined tau_c: intervals 0..inf)
     fit.gm_tau = Term("GM tau_c", tc, tc / ex(_Z68), tc * ex(_Z68), tc / ex(_Z95), tc * ex(_Z95))

@@ -167,8 +167,9 @@ def test_fit_intervals_are_honest_quick():
 def test_fit_intervals_are_honest():
     """RMS of (estimate - truth) / (its 68 % half-width) over 60 records: 1 for honest
     intervals; accepted 0.7 to 1.4 (the chi-square 99.9 % range of 60 draws is 0.77-1.25).
-    Measured: 1.08, 0.98, 0.82, 0.84 for Q, N, B, K (N was 1.55 while the generator's
-    flicker was point samples of h/f, 19 % above the IEEE 952 floor at one sample)."""
+    No factor on the intervals: the covariance of the variance estimates is the exact one
+    (rins_cal.allan.basis_covariance); over 150 other records the standard deviation of the
+    z-scores is 1.01, 1.01, 0.95, 0.97 for Q, N, B, K."""
     z = _z_scores(60, 6)
     rms = np.sqrt((z ** 2).mean(axis=0))
     assert np.all((rms > 0.7) & (rms < 1.4)), rms
@@ -288,3 +289,51 @@ def test_shipped_turntable_dataset_on_its_stops(capsys):
     r = A.analyse(read_dataset(path))
     for ax in "xyz":
         assert r.axis("gyro", ax).fit.terms["N"].value == pytest.approx(0.001 * u.DEG_PER_SQRT_H, rel=0.02)
+
+
+@pytest.mark.parametrize("term", ["N", "B", "K"])
+def test_exact_covariance_diagonal_is_greenhall_edf(term):
+    """For one noise type the exact variance of the estimates (rins_cal.allan.basis_covariance)
+    gives Greenhall's edf (allantools) from 32 samples on, within 4 %. Below, Greenhall's
+    approximation is off: 4000 records of white noise, 3600 samples, give var / Greenhall's
+    1.21, 0.99, 0.85, 0.91 at m = 1, 2, 4, 8 and var / exact 1.03, 1.04, 0.96, 0.99 (2 %
+    standard error); the Monte Carlo test below checks the exact one there."""
+    rate, n = 10.0, 36_000
+    c = A.allan_curve(increments(n, rate, N=1e-6, seed=5), rate, stride_div=None)
+    M = A.basis_covariance(c)
+    k = "QNBK".index(term)
+    model = A._BASIS[term](c.taus)
+    edf_exact = 2.0 * model ** 2 / M[np.arange(len(c.taus)), np.arange(len(c.taus)), k, k]
+    ms = np.rint(c.taus * rate).astype(int)
+    edf_g = np.array([A._edf(A._ALPHA[term], int(m), n + 1) for m in ms])
+    np.testing.assert_allclose(edf_exact[ms >= 32], edf_g[ms >= 32], rtol=0.04)
+
+
+def test_exact_covariance_against_monte_carlo():
+    """The covariance of the strided estimates of white noise, quantisation and random walk
+    together against 300 independent records (tests/allan_noise.py): standard deviations
+    within 15 % (Monte Carlo standard error 4 %), correlations within 0.2 (0.05), at the first
+    ten octaves, neighbours two apart included."""
+    rate, n = 10.0, 12_000
+    g = {"N": GYRO["N"], "K": GYRO["K"], "q": GYRO["q"]}
+    curves = [A.allan_curve(increments(n, rate, seed=(41, r), **g), rate) for r in range(300)]
+    av = np.array([c.avar for c in curves])[:, :10]
+    th = np.array([(g["q"] / math.sqrt(12.0)) ** 2, g["N"] ** 2, 0.0, g["K"] ** 2])
+    V = np.einsum("abij,i,j->ab", A.basis_covariance(curves[0]), th, th)[:10, :10]
+    E = np.cov(av.T)
+    assert np.all(np.abs(np.sqrt(np.diag(E) / np.diag(V)) - 1.0) < 0.15)
+    cor = lambda S: S / np.sqrt(np.outer(np.diag(S), np.diag(S)))  # noqa: E731
+    for lag in (1, 2):
+        assert np.all(np.abs(np.diag(cor(E), lag) - np.diag(cor(V), lag)) < 0.2), lag
+
+
+def test_compiled_pair_covariance_is_the_generalised_covariance():
+    """The compiled sum of the nine lags (rins_cal.allan._pair_c) against the plain form
+    of each term's generalised covariance (rins_cal.allan._gencov)."""
+    delta = np.arange(-40, 61, dtype=np.int64)
+    ma, mb, tau0 = 4, 16, 0.1
+    got = A._pair_c(delta, ma, mb, tau0, True)
+    for ti, term in enumerate("QNBK"):
+        ref = sum(wu * wv * A._gencov(term, delta + v * mb - u * ma, tau0)
+                  for u, wu in enumerate((1.0, -2.0, 1.0)) for v, wv in enumerate((1.0, -2.0, 1.0)))
+        np.testing.assert_allclose(got[ti], ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
