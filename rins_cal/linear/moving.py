@@ -192,75 +192,69 @@ def _thermal_nodes(u, tau, h, T, out):
 
 
 @numba.njit(cache=True)
+def _rk4_step(y, h, fm, forcing, cov, k1, k2, k3, k4, yt):
+    """One classical Runge-Kutta step of length ``h`` in place on ``y`` (7, n): stage k at
+    node 0 (start), 1 (middle: stages 2 and 3) or 2 (end) of ``fm`` (3, 7, 7) and
+    ``forcing`` (3, 7, n). The right-hand side is ``F y + G`` (``cov`` False, the
+    sensitivity: ``G`` the forcing) or ``F y + y F^T + Q`` (``cov`` True, the covariance,
+    ``n`` = 7: ``Q`` the forcing). ``k1 .. k4`` and ``yt`` (7, n) are work arrays."""
+    n = y.shape[1]
+    for stage in range(4):
+        m = 0 if stage == 0 else (1 if stage < 3 else 2)
+        if stage == 0:
+            for a in range(7):
+                for b in range(n):
+                    yt[a, b] = y[a, b]
+        else:
+            prev = k1 if stage == 1 else (k2 if stage == 2 else k3)
+            fac = 0.5 * h if stage < 3 else h
+            for a in range(7):
+                for b in range(n):
+                    yt[a, b] = y[a, b] + fac * prev[a, b]
+        dst = k1 if stage == 0 else (k2 if stage == 1 else (k3 if stage == 2 else k4))
+        if cov:
+            for a in range(7):
+                for b in range(n):
+                    acc = 0.0
+                    for e in range(7):
+                        acc += fm[m, a, e] * yt[e, b] + yt[a, e] * fm[m, b, e]
+                    dst[a, b] = acc + forcing[m, a, b]
+        else:
+            for a in range(7):
+                for b in range(n):
+                    acc = forcing[m, a, b]
+                    for e in range(7):
+                        acc += fm[m, a, e] * yt[e, b]
+                    dst[a, b] = acc
+    for a in range(7):
+        for b in range(n):
+            y[a, b] += h / 6.0 * (k1[a, b] + 2.0 * k2[a, b] + 2.0 * k3[a, b] + k4[a, b])
+
+
+@numba.njit(cache=True)
 def _rk4_chunk(x, p, h, n_steps, lat, irm, irn, v, f, c, w, fs, bs, tau, off_i, off_j, qdiag, noise,
                every, k0, out_x, out_p, row0):
     """RK4 steps 0 .. n_steps-1 of a chunk on the sensitivity ``x`` (7, 45) and (``noise``)
-    the covariance ``p`` (7, 7), in place; node 3 k + (0, 1, 2) is step k's start, middle
-    and end. Writes every ``every``-th global step (``k0`` steps done before) into the
-    outputs from row ``row0``; returns the next row."""
+    the covariance ``p`` (7, 7), in place (:func:`_rk4_step`); node 3 k + (0, 1, 2) is step
+    k's start, middle and end. Writes every ``every``-th global step (``k0`` steps done
+    before) into the outputs from row ``row0``; returns the next row."""
     fm = np.empty((3, 7, 7))
     gm = np.empty((3, 7, 45))
-    k1 = np.empty((7, 45))
-    k2 = np.empty((7, 45))
-    k3 = np.empty((7, 45))
-    k4 = np.empty((7, 45))
-    xt = np.empty((7, 45))
-    q1 = np.empty((7, 7))
-    q2 = np.empty((7, 7))
-    q3 = np.empty((7, 7))
-    q4 = np.empty((7, 7))
-    pt = np.empty((7, 7))
+    kx = np.empty((5, 7, 45))
+    kp = np.empty((5, 7, 7))
+    qm = np.zeros((3, 7, 7))          # Q at the three nodes: constant, diagonal
+    for m in range(3):
+        for a in range(7):
+            qm[m, a, a] = qdiag[a]
     row = row0
     for s in range(n_steps):
         for m in range(3):
             nd = 3 * s + m
             _f_matrix(lat[nd], irm[nd], irn[nd], v[nd], f[nd], fm[m])
             _forcing(c[nd], w[nd], fs[nd], tau[nd], bs[nd], off_i, off_j, gm[m])
-        # x' = F x + G
-        for stage in range(4):
-            m = 0 if stage == 0 else (1 if stage < 3 else 2)
-            if stage == 0:
-                src = x
-            else:
-                prev = k1 if stage == 1 else (k2 if stage == 2 else k3)
-                fac = 0.5 * h if stage < 3 else h
-                for a in range(7):
-                    for b in range(45):
-                        xt[a, b] = x[a, b] + fac * prev[a, b]
-                src = xt
-            dst = k1 if stage == 0 else (k2 if stage == 1 else (k3 if stage == 2 else k4))
-            for a in range(7):
-                for b in range(45):
-                    acc = gm[m, a, b]
-                    for e in range(7):
-                        acc += fm[m, a, e] * src[e, b]
-                    dst[a, b] = acc
-        for a in range(7):
-            for b in range(45):
-                x[a, b] += h / 6.0 * (k1[a, b] + 2.0 * k2[a, b] + 2.0 * k3[a, b] + k4[a, b])
+        _rk4_step(x, h, fm, gm, False, kx[0], kx[1], kx[2], kx[3], kx[4])          # x' = F x + G
         if noise:
-            for stage in range(4):
-                m = 0 if stage == 0 else (1 if stage < 3 else 2)
-                if stage == 0:
-                    for a in range(7):
-                        for b in range(7):
-                            pt[a, b] = p[a, b]
-                else:
-                    prev = q1 if stage == 1 else (q2 if stage == 2 else q3)
-                    fac = 0.5 * h if stage < 3 else h
-                    for a in range(7):
-                        for b in range(7):
-                            pt[a, b] = p[a, b] + fac * prev[a, b]
-                dst = q1 if stage == 0 else (q2 if stage == 1 else (q3 if stage == 2 else q4))
-                for a in range(7):
-                    for b in range(7):
-                        acc = 0.0
-                        for e in range(7):
-                            acc += fm[m, a, e] * pt[e, b] + pt[a, e] * fm[m, b, e]
-                        dst[a, b] = acc + (qdiag[a] if a == b else 0.0)
-            for a in range(7):
-                for b in range(7):
-                    p[a, b] += h / 6.0 * (q1[a, b] + 2.0 * q2[a, b] + 2.0 * q3[a, b] + q4[a, b])
+            _rk4_step(p, h, fm, qm, True, kp[0], kp[1], kp[2], kp[3], kp[4])       # P' = F P + P F^T + Q
         if (k0 + s + 1) % every == 0:
             for a in range(7):
                 for b in range(45):
