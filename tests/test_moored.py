@@ -237,9 +237,10 @@ def test_strapdown_moving_base_10h_stays_at_the_algorithm_floor():
 
 
 @pytest.mark.slow
-def test_moving_base_simulation_and_strapdown_10h_100hz():
-    """10 h at 100 Hz (36 M samples) on the moored preset, error-free, through the one fast
-    moving-base path and the strapdown (rins_cal.navigate, vertical from the reference).
+def test_moving_base_simulation_and_strapdown_10h_100hz(moored_nav_10h):
+    """10 h at 100 Hz (3.6 M samples) on the moored preset, error-free, through the one fast
+    moving-base path and the strapdown (rins_cal.navigate, vertical from the reference; the
+    run is the session's ``moored_nav_10h``, shared with ``test_moored_strapdown.py``).
 
     Bounds, as measured (load 10 on 2 cores: 42 s simulation, 67 s navigation): the attitude
     error stays at 2.8e-11 rad and does not grow from the first hour to the last; that is the
@@ -247,11 +248,7 @@ def test_moving_base_simulation_and_strapdown_10h_100hz():
     20 Hz test sees: it scales with (w T)^3), not the simulator, whose increments agree with
     the independent quadrature to 1e-14 relative. The position error stays at 2.5 times the
     trapezoidal position rule's floor T^2/12 * 2 a_max (3.7e-5 m at 100 Hz), bounded."""
-    sc = load_scenario("jo2023").with_(rate_hz=100.0)
-    mot = load_motion("moored-5deg-8s")
-    d = simulate_moving(sc, mot, SensorErrors(), duration=36000.0)
-    r = navigate(d, vertical="reference")
-    del d
+    sc, mot, r = moored_nav_10h
     T = 2.0 / sc.rate_hz
     a_max = np.abs(mot.with_mean(np.eye(3)).imu_track(np.linspace(0, 600, 6001))["acc_n"][:, :2]).max()
     floor = T ** 2 / 12 * 2 * a_max

@@ -1,17 +1,13 @@
-"""The strapdown on a moving base over 10 h at 100 Hz, error-free (slow)."""
+"""The strapdown on a moving base over 10 h at 100 Hz, error-free (slow; the run is the
+session's ``moored_nav_10h`` of ``conftest.py``, shared with ``test_moored.py``)."""
 import numpy as np
 import pytest
 
 from rins_cal import earth
-from rins_cal.moored import load_motion
-from rins_cal.moving_truth import simulate_moving
-from rins_cal.navigate import navigate
-from rins_cal.scenario import load_scenario
-from rins_cal.sensors import SensorErrors
 
 
 @pytest.mark.slow
-def test_strapdown_moving_base_10h_100hz_at_round_off():
+def test_strapdown_moving_base_10h_100hz_at_round_off(moored_nav_10h):
     """The moored preset (5 deg roll at 8 s, pitch, yaw, heave, surge, sway, a 4.5 m lever
     arm) with the 16-position gimbal turning, error-free increments from the moving-base
     simulation: over 10 h at 100 Hz (3.6 M samples, vertical reference) the attitude
@@ -21,10 +17,7 @@ def test_strapdown_moving_base_10h_100hz_at_round_off():
     (6.4e-4 m; 1.1e-4 m measured in all), and the last hour's largest error is within
     twice the first hour's (9.1e-5 against 6.0e-5 m measured: no growth beyond the
     round-off's random walk)."""
-    sc = load_scenario("jo2023").with_(rate_hz=100.0)
-    mot = load_motion("moored-5deg-8s")
-    d = simulate_moving(sc, mot, SensorErrors(), duration=36000.0)
-    r = navigate(d, vertical="reference")
+    sc, mot, r = moored_nav_10h
     T = 2.0 / sc.rate_hz
     a_max = np.abs(mot.with_mean(sc.mat_nb).imu_track(np.linspace(0, 600, 60001))["acc_n"][:, :2]).max()
     floor = T ** 2 / 12 * 2 * a_max
