@@ -4,10 +4,13 @@
 
 Both run the same two-subsample step (rins_cal.navigate.navigate and
 navigate_reference) on the same dataset, and, where a C compiler exists, the same step
-translated to C (``benchmarks/strapdown_c.py``, ``cc -O3 -march=native``), compiled and
-timed in this run on the same increments, its end state checked against the kernel's: the paper's scenario (jo2023, 16-position
-scheme, 100 Hz, every error source of Table 4). Target: at least 10 million IMU samples a
-second on one core (100 h at 100 Hz in under 4 s). Times are wall clock, best of
+translated to C (``benchmarks/strapdown_c.py``, ``cc -O3 -march=native``), compiled twice and
+timed in this run on the same increments, its end state checked against the kernel's: with
+the kernel's own arithmetic (``-ffp-contract=off``: the end state equal to the last bit,
+the like-for-like comparison) and with the compiler's default contraction into FMA
+instructions (different rounding, fewer instructions: the speed plain C code gets). Data:
+the paper's scenario (jo2023, 16-position scheme, 100 Hz, every error source of Table 4).
+Target: at least 10 million IMU samples a second on one core (100 h at 100 Hz in under 4 s). Times are wall clock, best of
 ``--repeat``; the machine may be shared, so the ratio measured in the same run is the
 robust figure.
 """
@@ -26,9 +29,13 @@ from _timing import best_of
 
 
 def c_reference(data, repeat):
-    """(best wall s of the C step over the whole dataset, max |difference| of the end state
-    against the numba kernel on the same inputs, best wall s of the bare numba kernel), or
-    None without a C compiler. The C program and its input live in a temporary folder."""
+    """The C step beside the bare numba kernel on the same increments, or None without a C
+    compiler: ``{"c": (best wall s, end-state differences), "c_fma": (the same),
+    "kernel": best wall s}``, ``c`` compiled with the kernel's arithmetic
+    (``-ffp-contract=off``), ``c_fma`` with the compiler's default contraction into FMA;
+    the differences (quaternion, velocity m/s, latitude/longitude rad, TRMS integral
+    relative) are maxima of |C - numba|. The C programs and their input live in a temporary
+    folder."""
     import sys
     import subprocess
     import tempfile
@@ -50,18 +57,6 @@ def c_reference(data, repeat):
     st0 = np.array([q0[0], q0[1], q0[2], q0[3], v0[0], v0[1], v0[0], v0[1], 0.0, 0.0, r20, 0.0, 1.0])
     dth = np.ascontiguousarray(data.dtheta[k0:k0 + n])
     dv = np.ascontiguousarray(data.dv[k0:k0 + n])
-    with tempfile.TemporaryDirectory(prefix="bench_strapdown_") as tmp:
-        exe = strapdown_c.build(Path(tmp))
-        if exe is None:
-            return None
-        f = Path(tmp) / "input.bin"
-        with open(f, "wb") as fh:
-            np.array([n, h, init.lat, init.alt, irm0, lat_off, lon_off, sc_n, sc_e, *st0]).tofile(fh)
-            dth.tofile(fh)
-            dv.tofile(fh)
-        r = subprocess.run([str(exe), str(f), str(repeat)], capture_output=True, text=True, check=True)
-    vals = [float(x) for x in r.stdout.split()]
-    t_c, st_c = vals[0], np.array(vals[1:])
     big = n + 10          # no output rows: the bare recursion, as in C
     outs = (np.empty(2), np.empty(2), np.empty(2), np.empty((2, 3)), np.empty((2, 4)), np.empty((2, 2)))
 
@@ -72,10 +67,28 @@ def c_reference(data, repeat):
         return st
 
     kernel()
-    _t = best_of(kernel, repeat)
-    t_k, st_k = _t.wall, _t.out
-    d = np.abs(st_c - st_k[:12])
-    return t_c, (float(d[:4].max()), float(d[4:8].max()), float(d[8:10].max()), float(d[11] / abs(st_k[11]))), t_k
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="bench_strapdown_") as tmp:
+        f = Path(tmp) / "input.bin"
+        with open(f, "wb") as fh:
+            np.array([n, h, init.lat, init.alt, irm0, lat_off, lon_off, sc_n, sc_e, *st0]).tofile(fh)
+            dth.tofile(fh)
+            dv.tofile(fh)
+        exes = {}
+        for key, contract in (("c", False), ("c_fma", True)):
+            exes[key] = strapdown_c.build(Path(tmp), contract=contract)
+            if exes[key] is None:
+                return None
+        _t = best_of(kernel, repeat)
+        out["kernel"] = _t.wall
+        st_k = _t.out
+        for key, exe in exes.items():
+            r = subprocess.run([str(exe), str(f), str(repeat)], capture_output=True, text=True, check=True)
+            vals = [float(x) for x in r.stdout.split()]
+            d = np.abs(np.array(vals[1:]) - st_k[:12])
+            out[key] = (vals[0], (float(d[:4].max()), float(d[4:8].max()), float(d[8:10].max()),
+                                  float(d[11] / abs(st_k[11]))))
+    return out
 
 
 def main(argv=None):
@@ -111,14 +124,18 @@ def main(argv=None):
     if cref is None:
         print("C reference: no C compiler (cc, gcc, clang) found; not measured")
     else:
-        t_c, diff, t_kb = cref
-        print(f"| C, the same step translated (cc -O3 -march=native) | {data.n / t_c / 1e6:.2f} M | - | "
-              f"{t_c:.3f} s for {data.n} |")
+        t_kb = cref["kernel"]
+        for key, label in (("c", "C, the same step translated, the kernel's arithmetic (-O3 -march=native "
+                                 "-ffp-contract=off)"),
+                           ("c_fma", "C, the same, the compiler's default FMA contraction (-O3 -march=native)")):
+            print(f"| {label} | {data.n / cref[key][0] / 1e6:.2f} M | - | {cref[key][0]:.3f} s for {data.n} |")
         print(f"| numba kernel alone, no output rows (as the C) | {data.n / t_kb / 1e6:.2f} M | - | "
               f"{t_kb:.3f} s for {data.n} |")
-        print(f"numba kernel / C: {t_c / t_kb:.2f}x the C's samples a second (same inputs, same run); end states "
-              f"agree: quaternion {diff[0]:.1e}, velocity {diff[1]:.1e} m/s, latitude/longitude {diff[2]:.1e} rad, "
-              f"TRMS integral {diff[3]:.1e} relative")
+        for key, what in (("c", "the same arithmetic"), ("c_fma", "FMA contraction")):
+            t_c, diff = cref[key]
+            print(f"numba kernel / C ({what}): {t_c / t_kb:.2f}x the C's samples a second (same inputs, same run); "
+                  f"end states differ by: quaternion {diff[0]:.1e}, velocity {diff[1]:.1e} m/s, latitude/longitude "
+                  f"{diff[2]:.1e} rad, TRMS integral {diff[3]:.1e} relative")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,13 @@
 """The C reference of the strapdown step: ``rins_cal.navigate._nav_kernel`` translated line
-by line to C (the same arithmetic, scalar doubles), compiled with ``cc -O3`` and timed in
-the same run as the numba kernel by ``benchmarks/bench_strapdown.py``.
+by line to C (the same arithmetic, scalar doubles), compiled with ``cc -O3 -march=native``
+(without and with floating-point contraction, see :func:`build`) and timed in the same run
+as the numba kernel by ``benchmarks/bench_strapdown.py``.
 
 The translation is mechanical (this file reads the kernel's Python source: assignments
 become C statements, ``while``/``if``/``else`` blocks braces, ``math.*`` libm calls), so the
 C program always runs today's algorithm; the benchmark checks that it ends in the same
-state as the numba kernel (to round-off) before it reports a speed.
+state as the numba kernel (bit for bit without contraction, to round-off with it) before it
+reports a speed.
 """
 from __future__ import annotations
 
@@ -144,8 +146,14 @@ def _translate(src: str) -> tuple[str, str]:
     return decl, "\n".join("    " + ln for ln in out)
 
 
-def build(folder: Path) -> Path | None:
-    """Compile the C reference into ``folder``; None when no C compiler is found."""
+def build(folder: Path, contract: bool = False) -> Path | None:
+    """Compile the C reference into ``folder``; None when no C compiler is found.
+
+    ``contract`` False (default): ``-ffp-contract=off``, the kernel's own IEEE arithmetic
+    (numba does not fuse a * b + c): the program ends in the kernel's state to the last
+    bit, so the two are timed on the same operations. True: the compiler's default under
+    ``-march=native`` (gcc fuses into FMA instructions where the CPU has them): fewer
+    instructions and different rounding, the speed a C programmer would get by default."""
     cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
     if cc is None:
         return None
@@ -155,8 +163,9 @@ def build(folder: Path) -> Path | None:
     c = _HEAD % {"A": earth.A, "E2": earth.E2, "W": earth.RATE, "decl": decl, "body": body}
     src = folder / "strapdown_ref.c"
     src.write_text(c)
-    exe = folder / "strapdown_ref"
-    r = subprocess.run([cc, "-O3", "-march=native", "-o", str(exe), str(src), "-lm"], capture_output=True, text=True)
+    exe = folder / ("strapdown_ref_fma" if contract else "strapdown_ref")
+    flags = ["-O3", "-march=native"] + ([] if contract else ["-ffp-contract=off"])
+    r = subprocess.run([cc, *flags, "-o", str(exe), str(src), "-lm"], capture_output=True, text=True)
     if r.returncode != 0:
         raise RuntimeError(f"the C reference did not compile:\n{r.stderr[-3000:]}")
     return exe
