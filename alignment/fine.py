@@ -226,6 +226,7 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         lever_s = np.einsum("kji,j->ki", timeline.mat_bs((np.array([0] + ends) + 1.0) * dt), wave.lever_b)
         lever_s[0] = timeline.mat_bs(0.0).T @ wave.lever_b
         wave_cache: dict = {}
+        wave_key = None
         phi_full = np.zeros((n_f, n_f))
         qd_full = np.zeros((n_f, n_f))
         h_sway = np.zeros((3, n_f))
@@ -287,12 +288,14 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         phi_t, qd = transition.block(model, T, s0, s1, gg[0], gg[1], ga[0], ga[1])
         if sway:
             key = round(T, 9)
-            if key not in wave_cache:
-                wave_cache[key] = wave_transition(wave, T)
+            if key != wave_key:          # the wave blocks depend on the block length alone
+                if key not in wave_cache:
+                    wave_cache[key] = wave_transition(wave, T)
+                phi_full[n_x:n_x + 6, n_x:n_x + 6] = wave_cache[key][0]
+                qd_full[n_x:n_x + 6, n_x:n_x + 6] = wave_cache[key][1]
+                wave_key = key
             phi_full[:n_x, :n_x] = phi_t
-            phi_full[n_x:n_x + 6, n_x:n_x + 6] = wave_cache[key][0]
             qd_full[:n_x, :n_x] = qd
-            qd_full[n_x:n_x + 6, n_x:n_x + 6] = wave_cache[key][1]
             h = h_sway.copy()              # a new array: KalmanCore caches the scaled H by identity
             if by_pos:
                 if key not in pos_cache:
@@ -330,19 +333,18 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
             mg_inv = inverse_plus_identity(m_g)
             ma_inv = inverse_plus_identity(m_a)
         kf.reset(n_x)
-        p = kf.P
         t_end = (i0 + mj) * dt
         out_t[j] = t_end
         out_i[j] = i0 + mj - 1
         out_q[j] = q
-        out_sig[j] = np.sqrt(np.diag(p)[:n_x])
+        out_sig[j] = kf.sigma(n_x)
         out_bg[j] = bg
         out_ba[j] = ba
         out_y[j] = inn.std
         out_eig[j] = kf.min_eigenvalue() if (j % EIG_EVERY == 0 or j == k - 1 or not kf.positive_definite()) \
             else np.nan
         while snap_t and t_end >= snap_t[0] - 0.5 * dt:
-            snaps[snap_t.pop(0)] = (j, p[:n_x, :n_x].copy())
+            snaps[snap_t.pop(0)] = (j, kf.P[:n_x, :n_x].copy())
         if progress is not None and (j % 256 == 0 or j == k - 1):
             progress(j + 1, k)
     t_end = n * dt

@@ -104,6 +104,29 @@ def _cholesky_ok(p):
 
 
 @numba.njit(cache=True)
+def _scale_transition(phi, qd, inv_d, d, dd, f_out, q_out):
+    """F = Phi / d_i * d_j and Q = Qd / (d_i d_j) into ``f_out``, ``q_out``: the transition
+    and the process noise in scaled units (the same arithmetic as numpy's
+    ``phi * inv_d[:, None] * d[None, :]`` and ``qd / dd``, element by element)."""
+    n = phi.shape[0]
+    for i in range(n):
+        for j in range(n):
+            f_out[i, j] = phi[i, j] * inv_d[i] * d[j]
+            q_out[i, j] = qd[i, j] / dd[i, j]
+
+
+@numba.njit(cache=True)
+def _symmetrise(p):
+    """P <- (P + P^T) / 2 in place (each pair summed once: the same value on both sides)."""
+    n = p.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = s
+            p[j, i] = s
+
+
+@numba.njit(cache=True)
 def inverse_plus_identity(m):
     """(I + M)^-1 of a 3x3 M (the compensation of an estimated scale factor and misalignment)."""
     return np.linalg.inv(np.eye(3) + m)
@@ -138,6 +161,8 @@ class KalmanCore:
         self._l_inv = None
         self._kf.x = np.zeros((n, 1))
         self._kf.P = np.asarray(p0, dtype=float) / np.outer(self._d, self._d)
+        self._f = np.empty((n, n))          # the scaled transition and process noise (reused)
+        self._q = np.empty((n, n))
 
     def _chol_inv(self, s: np.ndarray) -> np.ndarray:
         """S^-1 = L^-T L^-1 through the Cholesky factor L of S (LinAlgError if S is not PD);
@@ -163,9 +188,16 @@ class KalmanCore:
     def P_scaled(self) -> np.ndarray:
         return self._kf.P
 
+    def sigma(self, n: int | None = None) -> np.ndarray:
+        """1-sigma (SI) of the first ``n`` states (all by default): the root of the diagonal
+        of :attr:`P` without forming the whole matrix."""
+        return np.sqrt(np.diag(self._kf.P)[:n] * np.diag(self._dd)[:n])
+
     def predict(self, phi: np.ndarray, qd: np.ndarray) -> None:
-        self._kf.predict(F=phi * self._id[:, None] * self._d[None, :], Q=qd / self._dd)
-        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+        _scale_transition(np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(qd, dtype=float), self._id,
+                          self._d, self._dd, self._f, self._q)
+        self._kf.predict(F=self._f, Q=self._q)
+        _symmetrise(self._kf.P)
 
     def update(self, z: np.ndarray, h: np.ndarray, r: np.ndarray, zscale: float = 1.0) -> Innovation:
         """Measurement ``z = H x + v``, ``v ~ N(0, R)``; ``zscale`` conditions z (SI per unit)."""
@@ -177,7 +209,7 @@ class KalmanCore:
             h_s, r_s = h * self._d[None, :] / zscale, r / zscale ** 2
             self._h_cache = (h, r, (h_s, r_s, zscale))
         self._kf.update(z_s, R=r_s, H=h_s)
-        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+        _symmetrise(self._kf.P)
         y = self._kf.y[:, 0]
         s = self._kf.S
         std = self._l_inv @ y
