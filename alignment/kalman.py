@@ -128,8 +128,10 @@ def _symmetrise(p):
 
 @numba.njit(cache=True)
 def inverse_plus_identity(m):
-    """(I + M)^-1 of a 3x3 M (the compensation of an estimated scale factor and misalignment)."""
-    return np.linalg.inv(np.eye(3) + m)
+    """(I + M)^-1 of a 3x3 M (the compensation of an estimated scale factor and misalignment),
+    C-ordered like the identity it replaces (LAPACK's result is Fortran-ordered: the
+    strapdown kernel would otherwise be loaded a second time for that layout)."""
+    return np.ascontiguousarray(np.linalg.inv(np.eye(3) + m))
 
 __all__ = ["KalmanCore", "Innovation", "inverse_plus_identity"]
 
