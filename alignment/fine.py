@@ -26,7 +26,7 @@ from rins_cal.simulate import ImuData
 from .attitude import hpr_covariance, hpr_from_mat, phi_between
 from .coarse import CoarseResult, coarse_align
 from .gimbal import gimbal_increments, rate_jumps, site_from_meta, timeline_from_meta
-from .kalman import KalmanCore, inverse_plus_identity
+from .kalman import KalmanCore, feed_back_triad
 from .model import STATE_NAMES, Discretiser, FilterModel, coupling, nav_matrix, systematic_index, zupt_matrix
 from .strapdown import correct_attitude, quat_to_dcm, strapdown_block
 from .sway import WaveModel, position_noise, wave_model_from_motion, wave_transition
@@ -328,10 +328,8 @@ def align(data: ImuData, model: FilterModel, *, duration: float | None = None, b
         bg += x[6:9]
         ba += x[9:12]
         if systematic:
-            m_g[sys_g[1], sys_g[2]] += x[sys_g[0]]          # each (i, j) once per block
-            m_a[sys_a[1], sys_a[2]] += x[sys_a[0]]
-            mg_inv = inverse_plus_identity(m_g)
-            ma_inv = inverse_plus_identity(m_a)
+            feed_back_triad(m_g, x, sys_g[0], sys_g[1], sys_g[2], mg_inv)       # each (i, j) once per block
+            feed_back_triad(m_a, x, sys_a[0], sys_a[1], sys_a[2], ma_inv)
         kf.reset(n_x)
         t_end = (i0 + mj) * dt
         out_t[j] = t_end

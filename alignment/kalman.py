@@ -133,7 +133,16 @@ def inverse_plus_identity(m):
     strapdown kernel would otherwise be loaded a second time for that layout)."""
     return np.ascontiguousarray(np.linalg.inv(np.eye(3) + m))
 
-__all__ = ["KalmanCore", "Innovation", "inverse_plus_identity"]
+
+@numba.njit(cache=True)
+def feed_back_triad(m, x, cols, ii, jj, m_inv):
+    """The feedback of a triad's estimated scale factors and misalignments, in place:
+    ``M[ii[k], jj[k]] += x[cols[k]]`` (each entry once) and ``m_inv <- (I + M)^-1``."""
+    for k in range(len(cols)):
+        m[ii[k], jj[k]] += x[cols[k]]
+    m_inv[:, :] = inverse_plus_identity(m)
+
+__all__ = ["KalmanCore", "Innovation", "inverse_plus_identity", "feed_back_triad"]
 
 
 @dataclass
@@ -163,6 +172,7 @@ class KalmanCore:
         self._l_inv = None
         self._kf.x = np.zeros((n, 1))
         self._kf.P = np.asarray(p0, dtype=float) / np.outer(self._d, self._d)
+        self._dd_diag = np.diag(self._dd).copy()
         self._f = np.empty((n, n))          # the scaled transition and process noise (reused)
         self._q = np.empty((n, n))
 
@@ -193,7 +203,7 @@ class KalmanCore:
     def sigma(self, n: int | None = None) -> np.ndarray:
         """1-sigma (SI) of the first ``n`` states (all by default): the root of the diagonal
         of :attr:`P` without forming the whole matrix."""
-        return np.sqrt(np.diag(self._kf.P)[:n] * np.diag(self._dd)[:n])
+        return np.sqrt(np.diag(self._kf.P)[:n] * self._dd_diag[:n])
 
     def predict(self, phi: np.ndarray, qd: np.ndarray) -> None:
         _scale_transition(np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(qd, dtype=float), self._id,

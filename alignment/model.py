@@ -269,7 +269,7 @@ class Discretiser:
         self.qc = np.asarray(qc, dtype=float)
         self.n = len(self.qc)
         self._cache: dict = {}
-        self._index: dict = {}          # systematic_index per model layout
+        self._index: tuple = (None, None)          # (model, systematic_index(model)) of the last block
 
     def canonical(self, T: float):
         """(e^{A T}, G1(T), Q_nn, G2(T)) by van Loan."""
@@ -318,10 +318,9 @@ class Discretiser:
         """:func:`coupling` then ``self(b0, b1, T)`` in one compiled call (the filter's
         per-block path; equal to the two Python steps to round-off, ``tests/test_moored.py``)."""
         e_at, g1, q_nn, g2 = self.canonical(T)
-        key = model.systematic
-        if key not in self._index:
-            self._index[key] = systematic_index(model)
-        (cg, ig, jg), (ca, ia, ja) = self._index[key]
+        if self._index[0] is not model:          # the model held: its identity is the key
+            self._index = (model, systematic_index(model))
+        (cg, ig, jg), (ca, ia, ja) = self._index[1]
         return _block_transition(e_at, g1, q_nn, g2, self.a_nav, np.ascontiguousarray(self.qc[6:]), float(T),
                                  s0, s1, gg0, gg1, ga0, ga1, cg, ig, jg, ca, ia, ja)
 
