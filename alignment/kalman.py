@@ -142,6 +142,7 @@ def feed_back_triad(m, x, cols, ii, jj, m_inv):
         m[ii[k], jj[k]] += x[cols[k]]
     m_inv[:, :] = inverse_plus_identity(m)
 
+
 __all__ = ["KalmanCore", "Innovation", "inverse_plus_identity", "feed_back_triad"]
 
 
