@@ -1,21 +1,29 @@
 """Benchmark: ``rins-cal fit`` on a 12 h calibration dataset at 100 Hz (4.3 million samples).
 
-    PYTHONPATH=. python benchmarks/bench_fit.py [--procedure classic-18] [--keep DIR]
+    PYTHONPATH=. python benchmarks/bench_fit.py [--procedure classic-18] [--repeat 3] [--keep DIR]
 
 Simulates the dataset (not timed), then times, in one run on this machine:
 
 * ``rins-cal fit DATASET -o FILE`` as a fresh process (start-up, imports, reading with CRC
-  checks, block reduction, GTSAM fit, writing): the figure the issues ask for (< 3 s,
-  issue 13; < 15 s with the time-varying bias states, issue 9);
-* the same command in-process, split into reading and the rest;
-* references measured the same way: reading the file alone (``numpy.load`` of the members,
-  the I/O floor), and the naive graph — one GTSAM ``CustomFactor`` per IMU sample — timed
-  on 2 minutes of the data and scaled to the whole dataset.
+  checks, block reduction, GTSAM fit, writing), best of ``--repeat``: the figure issue 13
+  asks for (< 3 s); the same with ``--bias-model gm`` (< 15 s, issue 9);
+* beside it, measured the same way in the same run, what no fit can go below: a bare
+  ``python -c pass``, a fresh process that only imports what the fit command imports, and
+  the read floor of the bytes the fit reads (a fresh process memory-maps the members and
+  runs the CRC-32 over them: the integrity check that is the read);
+* in-process, the stages of the fit (reading, checks, segmentation, block reduction, the
+  GTSAM fit) and a reference from the past: the naive graph, one GTSAM ``CustomFactor``
+  per IMU sample, timed on 2 minutes of the data and scaled to the whole dataset.
+
+The fresh processes run with bytecode caching on (as an installed package has it): with
+``PYTHONDONTWRITEBYTECODE`` set, every fresh process would compile rins_cal's modules again.
 """
 from __future__ import annotations
 
 import argparse
-import math
+import contextlib
+import io
+import json
 import os
 import shutil
 import subprocess
@@ -25,6 +33,35 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from _timing import best_of, fresh
+
+TARGET = 3.0        # s, issue 13
+TARGET_GM = 15.0    # s, issue 9
+
+#: what the fit command imports, for the import-floor reference
+_IMPORTS = ("import rins_cal.cli, rins_cal.cli.fit, rins_cal.dataset, rins_cal.fit, rins_cal.fit.select, "
+            "rins_cal.fit.consistency, scipy.sparse.linalg, threadpoolctl, jsonschema")
+#: the read floor: memory-map the members the fit reads and CRC them (a fresh process)
+_READ_FLOOR = """
+import mmap, sys, zlib, zipfile
+path = sys.argv[1]
+with zipfile.ZipFile(path) as zf:
+    infos = {i.filename[:-4]: i for i in zf.infolist()}
+with open(path, "rb") as fh:
+    mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    for name in ("dtheta", "dv", "t_stamp", "encoder", "temperature"):
+        if name not in infos:
+            continue
+        i = infos[name]
+        n_name, n_extra = int.from_bytes(mm[i.header_offset + 26:i.header_offset + 28], "little"), \\
+            int.from_bytes(mm[i.header_offset + 28:i.header_offset + 30], "little")
+        a = i.header_offset + 30 + n_name + n_extra
+        crc = 0
+        for c in range(a, a + i.file_size, 1 << 22):
+            crc = zlib.crc32(mm[c:min(a + i.file_size, c + (1 << 22))], crc)
+        assert crc == i.CRC, name
+"""
 
 
 def _naive_graph_seconds(data, n_samples: int) -> float:
@@ -57,10 +94,47 @@ def _naive_graph_seconds(data, n_samples: int) -> float:
     return time.perf_counter() - t
 
 
+def _python(code: list[str], env, repeat: int) -> float:
+    """Best wall time of ``python *code`` as a fresh process."""
+    def run():
+        r = subprocess.run([sys.executable, *code], env=env, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(f"reference {' '.join(code)[:60]} failed:\n{r.stderr}")
+    return best_of(run, repeat).wall
+
+
+def _stages(path: Path) -> list[tuple[str, float]]:
+    """In-process seconds of each stage of the fit command (warm: after one whole fit)."""
+    from threadpoolctl import threadpool_limits
+
+    from rins_cal.dataset import read_dataset
+    from rins_cal.fit.estimate import FitOptions, fit_stats, segmentation
+    from rins_cal.fit.sanity import check_data
+    from rins_cal.fit.stats import reduce_dataset
+
+    out = []
+
+    def stage(name, fn):
+        t = time.perf_counter()
+        r = fn()
+        out.append((name, time.perf_counter() - t))
+        return r
+
+    data = stage("read_dataset (memory-mapped, CRC and NaN checked)",
+                 lambda: read_dataset(path, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True))
+    with threadpool_limits(limits=1, user_api="blas"):
+        stage("check_data (units, NaN, constant)", lambda: check_data(data))
+        stage("segmentation (turns found and matched)", lambda: segmentation(data))
+        st = stage("reduce_dataset (block sums, noise, turn paths)", lambda: reduce_dataset(data))
+        stage("fit_stats (bias-model choice, GTSAM, consistency)", lambda: fit_stats(st, options=FitOptions()))
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--procedure", default="classic-18")
     p.add_argument("--rate", type=float, default=100.0)
+    p.add_argument("--repeat", type=int, default=3, help="rounds of each fresh-process timing (best kept; default 3)")
     p.add_argument("--keep", help="folder to keep the dataset in (default: a temporary folder)")
     args = p.parse_args(argv)
     from rins_cal.cli import main as cli
@@ -81,71 +155,68 @@ def main(argv=None) -> int:
             print(f"simulated {data.n} samples ({proc.duration / 3600:.2f} h at {args.rate:g} Hz) in "
                   f"{time.perf_counter() - t:.1f} s -> {ds} ({ds.stat().st_size / 1e6:.0f} MB)")
             del data
-        out = tmp / "cal.json"
-        # 1. the command as a user runs it
-        if out.exists():
-            out.unlink()
         env = dict(os.environ)
         env["PYTHONPATH"] = str(Path(__file__).resolve().parent.parent) + os.pathsep + env.get("PYTHONPATH", "")
-        t = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "rins_cal.cli", "fit", str(ds), "-o", str(out)], env=env,
-                           capture_output=True, text=True)
-        t_proc = time.perf_counter() - t
-        if r.returncode != 0:
-            print(r.stdout, r.stderr)
-            return 1
-        # 1b. the same with the time-varying bias states (Gauss-Markov per block) in the graph
+        env.pop("PYTHONDONTWRITEBYTECODE", None)      # as installed: bytecode cached after the first round
+        load0 = os.getloadavg()
+        out = tmp / "cal.json"
         out_gm = tmp / "cal-gm.json"
-        if out_gm.exists():
-            out_gm.unlink()
-        t = time.perf_counter()
-        r_gm = subprocess.run([sys.executable, "-m", "rins_cal.cli", "fit", str(ds), "-o", str(out_gm),
-                               "--bias-model", "gm", "--gyro-instability", "0.002 deg/h", "--accel-instability",
-                               "3 ug"], env=env, capture_output=True, text=True)
-        t_proc_gm = time.perf_counter() - t
-        if r_gm.returncode not in (0, 3):
-            print(r_gm.stdout, r_gm.stderr)
-            return 1
-        # 2. in-process: reading vs the rest
-        t = time.perf_counter()
-        np.load(ds)["dtheta"]
-        with np.load(ds) as z:
-            for k in z.files:
-                z[k]
-        t_read_floor = time.perf_counter() - t
-        t = time.perf_counter()
-        data = read_dataset(ds)
-        t_read = time.perf_counter() - t
-        out.unlink()
-        import contextlib
-        import io
+        gm_opts = ["--bias-model", "gm", "--gyro-instability", "0.002 deg/h", "--accel-instability", "3 ug"]
+        fresh(["--help"], env)                        # writes the bytecode of what follows
+        # the command as a user runs it, and its references, interleaved round by round
+        t_cmd, t_gm, t_py, t_imp, t_floor = [], [], [], [], []
+        for _ in range(max(1, args.repeat)):
+            t_py.append(_python(["-c", "pass"], env, 1))
+            t_imp.append(_python(["-c", _IMPORTS], env, 1))
+            t_floor.append(_python(["-c", _READ_FLOOR, str(ds)], env, 1))
+            t_cmd.append(fresh(["fit", str(ds), "-o", str(out), "--force"], env))
+            t_gm.append(fresh(["fit", str(ds), "-o", str(out_gm), "--force", *gm_opts], env, check=False))
+        load1 = os.getloadavg()
+        best, med = min(t_cmd), float(np.median(t_cmd))
+        floor = min(t_imp) + min(t_floor) - min(t_py)
+        doc = json.loads(out.read_text())
+        data = read_dataset(ds, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
+        with contextlib.redirect_stdout(io.StringIO()):
+            cli(["fit", str(ds), "-o", str(out), "--force"])      # warm: numba-free, but imports and caches
         t = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):
-            cli(["fit", str(ds), "-o", str(out)])
+            cli(["fit", str(ds), "-o", str(out), "--force"])
         t_cli = time.perf_counter() - t
-        # 3. the naive graph, one factor per sample, on 2 minutes of data
+        stages = _stages(ds)
+        t = time.perf_counter()
+        with np.load(ds) as z:
+            for k in ("dtheta", "dv"):
+                z[k]
+        t_npload = time.perf_counter() - t
         n_small = int(120 * data.rate_hz)
-        t_small = _naive_graph_seconds(data, n_small)
-        t_naive = t_small * data.n / n_small
+        t_naive = _naive_graph_seconds(data, n_small) * data.n / n_small
+        ok, ok_gm = best < TARGET, min(t_gm) < TARGET_GM
         print(f"\nrins-cal fit on {data.n} samples ({data.n / data.rate_hz / 3600:.2f} h at {data.rate_hz:g} Hz), "
-              f"procedure {proc.name}")
-        print(f"  as a command (fresh process, everything):   {t_proc:7.2f} s   (targets: < 3 s, issue 13; "
-              f"< 15 s, issue 9)")
-        print(f"  with Gauss-Markov bias states (--bias-model gm): {t_proc_gm:7.2f} s   (target < 15 s, issue 9)")
-        print(f"  in-process command:                         {t_cli:7.2f} s")
-        print(f"    of which reading + checks (read_dataset): {t_read:7.2f} s")
-        print(f"  reference: numpy.load of the members:       {t_read_floor:7.2f} s   "
-              f"-> command / read floor = {t_proc / t_read_floor:.1f}")
-        print(f"  reference: one CustomFactor per sample, one linearisation only, scaled from "
-              f"{n_small} samples: {t_naive:7.1f} s   -> {t_naive / t_cli:.0f}x the whole in-process fit")
-        last = [ln for ln in r.stdout.splitlines() if ln.startswith("wrote")]
-        if last:
-            print("  " + last[-1])
-        return 0 if t_proc < 3.0 and t_proc_gm < 15.0 else 1
-
+              f"procedure {proc.name}; {len(t_cmd)} rounds, load average {load0[0]:.2f} before, {load1[0]:.2f} after")
+        print(f"  fresh command, best of {len(t_cmd)} (median):       {best:6.2f} s ({med:.2f})   target < {TARGET:g} s: "
+              f"{'met' if ok else 'NOT met'}")
+        print(f"  fresh command, --bias-model gm, best of {len(t_gm)}:     {min(t_gm):6.2f} s          target < "
+              f"{TARGET_GM:g} s: {'met' if ok_gm else 'NOT met'}")
+        print("  references in the same run (fresh processes, best of the rounds):")
+        print(f"    bare python start (python -c pass):          {min(t_py):6.2f} s")
+        print(f"    python importing what fit imports:           {min(t_imp):6.2f} s   (numpy, GTSAM, scipy.linalg and "
+              f".sparse, jsonschema, rins_cal)")
+        print(f"    read floor: mmap + CRC-32 of the members:    {min(t_floor):6.2f} s   (python start included)")
+        print(f"    floor of the command (imports + read floor): {floor:6.2f} s   -> the fit's own work: "
+              f"{best - floor:.2f} s of {best:.2f}")
+        print(f"  in-process command (warm imports):             {t_cli:6.2f} s; its stages:")
+        for name, s in stages:
+            print(f"    {name:<52} {s:6.3f} s")
+        print(f"  reference: numpy.load of dtheta, dv (zipfile, in-process): {t_npload:5.2f} s")
+        print(f"  reference: one CustomFactor per sample, one linearisation only, scaled from {n_small} samples: "
+              f"{t_naive:7.1f} s -> {t_naive / t_cli:.0f}x the whole in-process fit")
+        bm = doc.get("bias_model", {})
+        print(f"  bias model chosen (auto): gyro {bm.get('gyro')}, accel {bm.get('accel')}")
+        return 0 if ok and ok_gm else 1
     finally:
         if not args.keep:            # the dataset is hundreds of MB: never left behind
             shutil.rmtree(tmp, ignore_errors=True)
+
 
 if __name__ == "__main__":
     sys.exit(main())

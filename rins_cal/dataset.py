@@ -40,7 +40,7 @@ import numpy as np
 
 from .config import InputError
 from .outputs import atomic_write, check_outputs
-from .simulate import ImuData
+from .imudata import ImuData
 
 __all__ = ["FORMAT", "VERSION", "write_dataset", "read_dataset", "iter_chunks", "content_id", "DatasetError",
            "load_schema", "validate_meta", "render_schema_markdown"]
@@ -331,7 +331,7 @@ def _scan(path: Path, fh) -> dict[str, _Member]:
     return members
 
 
-def read_dataset(path: str | Path, *, members=None, mmap: bool = False) -> ImuData:
+def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: bool = False) -> ImuData:
     """Read a dataset file (version 1 or 2), verifying format, version, the meta
     document against the schema, shapes and (for what is read) the checksums.
 
@@ -339,7 +339,11 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False) -> ImuDa
     always); the others are ``None``. ``mmap``: memory-map the stored members instead of
     reading them (nothing is read until it is used; their CRC is verified by
     :func:`iter_chunks` as they stream, and the finiteness of the increments there too).
-    Without ``mmap`` every member read is CRC-checked in the read itself, by zipfile."""
+    ``mmap`` with ``verify``: the mapped members are CRC-checked and checked for NaN/inf
+    now, in one pass over the mapping (that pass is the read: the pages stay mapped for
+    what follows; no copy of the data and no new memory, which a fresh process pays for
+    page by page). Without ``mmap`` every member read is CRC-checked in the read itself,
+    by zipfile."""
     path = Path(path)
     if path.is_dir():
         raise DatasetError("is a directory, not a dataset file", source=path,
@@ -400,7 +404,10 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False) -> ImuDa
             if k not in arrays:
                 m = info[k]
                 a = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
-                a._rins_member = (path, m)
+                if verify:
+                    _verify_mapped(path, k, a, m)
+                else:
+                    a._rins_member = (path, m)
                 arrays[k] = a
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
         raise DatasetError(f"the file is truncated or corrupt ({type(exc).__name__}: {exc})", source=path,
@@ -413,15 +420,44 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False) -> ImuDa
                                f"{shape} {np.dtype(dtype)} (n_samples = {n})", source=path, key=k,
                                fix=f"see {_DOC}")
     for k in ("dtheta", "dv", "t_stamp", "encoder", "temperature", "q_ns"):
-        if k in load and not np.isfinite(arrays[k]).all():
-            row = int(np.flatnonzero(~np.isfinite(arrays[k]).reshape(n, -1).all(axis=1))[0])
-            raise DatasetError(f"member {k!r} contains NaN or infinite values (first at sample {row})", source=path,
-                               key=k, fix="remove or repair the samples before writing the dataset")
-    if "t_stamp" in load and n > 1:
+        if k in load:
+            _check_finite(arrays[k], k, path)
+    if "t_stamp" in arrays and ("t_stamp" in load or verify) and n > 1:
         _check_monotonic(arrays["t_stamp"], path)
     return ImuData(arrays["dtheta"], arrays["dv"], arrays.get("q_ns"), arrays.get("label"), arrays.get("turn"),
                    float(meta["rate_hz"]), meta, t_stamp=arrays.get("t_stamp"), encoder=arrays.get("encoder"),
                    temperature=arrays.get("temperature"))
+
+
+def _check_finite(a: np.ndarray, name: str, source, row0: int = 0) -> None:
+    """NaN or inf in ``a`` refused, naming the first sample; the sum (no temporary, one pass)
+    is finite for finite data, and only a non-finite sum (or an overflow) looks closer."""
+    if a.dtype.kind != "f" or math.isfinite(float(np.add.reduce(a, axis=None))):
+        return
+    bad = ~np.isfinite(a).reshape(len(a), -1).all(axis=1)
+    if bad.any():
+        row = row0 + int(np.flatnonzero(bad)[0])
+        raise DatasetError(f"member {name!r} contains NaN or infinite values (first at sample {row})", source=source,
+                           key=name, fix="remove or repair the samples before writing the dataset")
+
+
+#: bytes a verifying pass over a mapped member takes at once (CRC and finiteness on the same, cached, bytes)
+_VERIFY_CHUNK = 1 << 22
+
+
+def _verify_mapped(path: Path, name: str, a: np.ndarray, m) -> None:
+    """CRC-32 and finiteness of a memory-mapped member, in one pass over the mapping."""
+    with open(path, "rb") as fh:
+        fh.seek(m.data_start)
+        crc = zlib.crc32(fh.read(m.array_offset - m.data_start))
+    rows = max(1, _VERIFY_CHUNK // max(1, a.itemsize * (a.size // max(1, len(a)))))
+    for r0 in range(0, len(a), rows):
+        part = a[r0:r0 + rows]
+        crc = zlib.crc32(part, crc)
+        _check_finite(part, name, path, r0)
+    if crc & 0xFFFFFFFF != m.crc:
+        raise DatasetError(f"member {name!r} fails its CRC-32 check: the file is corrupt", source=path, key=name,
+                           fix="copy or regenerate the file; results from it must not be used")
 
 
 def _check_monotonic(t, source):

@@ -37,7 +37,7 @@ import numpy as np
 
 from .config import InputError, Table
 from .timing import Timing
-from .turntable import Turntable, TurntableBase
+# turntable (numba kernels) is imported where a table or base is built: reading a scheme needs it not
 
 __all__ = ["Instrument", "read_instrument", "read_turntable"]
 
@@ -55,6 +55,7 @@ class BaseSpec:
     lever: tuple = (0.0, 0.0, 0.0)
 
     def make(self, mat_nb0) -> TurntableBase:
+        from .turntable import TurntableBase
         return TurntableBase(mat_nb0=np.asarray(mat_nb0, dtype=float), drift=[*self.tilt_drift, 0.0],
                              amp=list(self.amplitude), freq=list(self.frequency), phase=list(self.phase),
                              lever_b=list(self.lever))
@@ -148,6 +149,7 @@ def read_turntable(root: Table) -> Turntable | None:
         raise tab.error("encoder", "encoder readout parameters are given but the encoder channel is off",
                         fix="add encoder = true")
     tab.check_unknown()
+    from .turntable import Turntable
     return Turntable(accel, jerk, encoder, res, noise, offset, nonorth)
 
 

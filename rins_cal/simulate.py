@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -40,6 +39,7 @@ from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState
 from .turntable import Turntable, TurntableBase, encoder_kernel
+from .imudata import ImuData  # noqa: F401  (defined apart: reading a dataset needs no simulator)
 
 __all__ = ["ImuData", "simulate", "default_threads", "NOISE_STREAM", "STREAMS"]
 
@@ -55,54 +55,6 @@ STREAMS = {
     "encoder_noise": NOISE_STREAM + 8, "time_stamp_jitter": NOISE_STREAM + 9,
     "dropped_samples": NOISE_STREAM + 10,
 }
-
-
-@dataclass
-class ImuData:
-    """IMU increments and the truth that goes with them.
-
-    ``dtheta`` ``(n, 3)`` rad and ``dv`` ``(n, 3)`` m/s over each sample interval;
-    ``q_ns`` ``(n, 4)`` true IMU attitude at the end of each interval (scalar first);
-    ``label`` ``(n,)`` stop attitude index of the interval (0 = A, ...; -1 while turning,
-    or for an interval that spans a segment boundary); ``turn`` ``(n,)`` turn number.
-    ``meta`` is the self-description written with the data (see :mod:`rins_cal.dataset`).
-
-    Optional channels of a real (or realistically simulated) log, ``None`` when absent:
-    ``t_stamp`` ``(n,)`` s, the time stamp of the end of each interval (jittered, with
-    gaps where samples were dropped); ``encoder`` ``(n, 2)`` rad, the gimbal (outer,
-    inner) encoder angles at the end of each interval; ``temperature`` ``(n,)`` K.
-    """
-
-    dtheta: np.ndarray
-    dv: np.ndarray
-    q_ns: np.ndarray
-    label: np.ndarray
-    turn: np.ndarray
-    rate_hz: float
-    meta: dict = field(default_factory=dict)
-    t_stamp: np.ndarray | None = None
-    encoder: np.ndarray | None = None
-    temperature: np.ndarray | None = None
-
-    @property
-    def n(self) -> int:
-        return len(self.dtheta)
-
-    @property
-    def dt(self) -> float:
-        return 1.0 / self.rate_hz
-
-    @property
-    def time(self) -> np.ndarray:
-        """End time of each interval, s: the time stamps where the log has them, else
-        the nominal ``(k + 1) / rate_hz``."""
-        if self.t_stamp is not None:
-            return self.t_stamp
-        return (np.arange(self.n) + 1.0) / self.rate_hz
-
-    @property
-    def q_ns0(self) -> np.ndarray:
-        return np.array(self.meta["truth"]["q_ns0"], dtype=float)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -86,7 +86,8 @@ def run(args) -> int:
                          fix="give the dataset file inside it (e.g. cal.npz)")
     quantities = _quantities(args)
     t0 = time.perf_counter()
-    data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"))   # not the truth q_ns, label, turn
+    # not the truth q_ns, label, turn; memory-mapped, CRC and NaN checked in one pass (no copy of the data)
+    data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
     t_read = time.perf_counter() - t0
     if args.prior:
         from ..scenario import load_scenario

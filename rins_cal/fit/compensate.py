@@ -19,19 +19,28 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import numba
 import numpy as np
 
 from ..rotation import quat_to_mat
-from ..simulate import ImuData
+from ..imudata import ImuData
 from .calibration import Calibration
 from .estimate import site_vectors
 
 __all__ = ["compensate"]
 
+_KERNEL = []
 
-@numba.njit(cache=True)
-def _compensate_kernel(dth, dv, mat_sn, down_n, field_n, coil_s, dt, bg, gth, sm, mg_inv, ba, ma_inv, tau_c,
+
+def _kernel():
+    """The compiled kernel, made on first use (numba, cache=True): importing this module (as
+    ``rins_cal.fit`` does) costs no numba start-up, which ``rins-cal fit`` does not need."""
+    if not _KERNEL:
+        import numba
+        _KERNEL.append(numba.njit(cache=True)(_compensate_kernel_py))
+    return _KERNEL[0]
+
+
+def _compensate_kernel_py(dth, dv, mat_sn, down_n, field_n, coil_s, dt, bg, gth, sm, mg_inv, ba, ma_inv, tau_c,
                        out_th, out_dv):
     n = dth.shape[0]
     decay = math.exp(-dt / tau_c) if tau_c > 0 else 0.0
@@ -93,7 +102,7 @@ def compensate(data: ImuData, calibration: Calibration) -> ImuData:
             coil_s = np.einsum("kij,kj->ki", mat_sn, coil_n)
     out_th = np.empty_like(data.dtheta)
     out_dv = np.empty_like(data.dv)
-    _compensate_kernel(np.ascontiguousarray(data.dtheta), np.ascontiguousarray(data.dv), mat_sn,
+    _kernel()(np.ascontiguousarray(data.dtheta), np.ascontiguousarray(data.dv), mat_sn,
                        site.down_n, site.field_n, coil_s, data.dt, e.gyro_bias, e.thermal, e.magnetic,
                        np.linalg.inv(e.gyro_matrix), e.accel_bias, np.linalg.inv(e.accel_matrix),
                        e.thermal_tau, out_th, out_dv)

@@ -41,7 +41,6 @@ def _leverages(g, values, n) -> np.ndarray:
     the diagonal of the hat matrix ``J H^-1 J^T`` summed per factor, from the sparse
     Jacobian of the linearised graph (one sparse LU of ``H = J^T J``)."""
     import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
 
     lin = g.linearize(values)
     ij = lin.sparseJacobian_()
@@ -53,13 +52,35 @@ def _leverages(g, values, n) -> np.ndarray:
     H = (J.T @ J).tocsc()
     Jb = J[:3 * n]
     if ncol <= 2500:                          # exact, dense
-        X = np.linalg.solve(H.toarray(), Jb.toarray().T)
-        diag = np.einsum("ij,ji->i", Jb.toarray(), X)
-        return diag.reshape(n, 3).sum(axis=1)
+        return _dense_leverages(H.toarray(), Jb).reshape(n, 3).sum(axis=1)
     # larger graphs: the group sums only are needed; Hutchinson's estimator of
     # tr(J_g H^-1 J_g^T) with Rademacher probes, per group of blocks (see consistency_report)
+    import scipy.sparse.linalg as spla          # here only: its import costs a fresh process 0.3 s
+
     lu = spla.splu(H, permc_spec="MMD_AT_PLUS_A")
     return lu, Jb
+
+
+def _csr(m):
+    return m.tocsr() if hasattr(m, "tocsr") else m
+
+
+def _dense_leverages(H: np.ndarray, Jb) -> np.ndarray:
+    """diag(J H^-1 J^T) for a sparse ``J``: ``H = L L^T`` (Cholesky), the rows of ``J L^-T``
+    squared and summed (the triangular inverse once, then a sparse product: a tenth of the
+    work of solving for every row of ``J``); a general solve where ``H`` is not numerically
+    positive definite."""
+    from scipy.linalg import lapack
+    try:
+        low = np.linalg.cholesky(H)
+        inv, info = lapack.dtrtri(low, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("singular factor")
+    except np.linalg.LinAlgError:
+        X = np.linalg.solve(H, Jb.toarray().T)
+        return np.einsum("ij,ji->i", Jb.toarray(), X)
+    W = np.asarray(_csr(Jb) @ np.ascontiguousarray(inv.T))
+    return np.einsum("ij,ij->i", W, W)
 
 
 def _hutchinson(lu, Jb, stop, B, probes: int = 8) -> np.ndarray:

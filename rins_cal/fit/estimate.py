@@ -546,8 +546,9 @@ def segmentation(data, source=None) -> list:
         raise InputError(f"the dataset's procedure cannot be read ({exc})", source=source, key="meta.procedure",
                          fix="write the procedure as rins-cal does (see docs/file-formats.md)") from None
     enc = getattr(data, "encoder", None)
-    return match_procedure(detect_turns(data.dtheta, data.dt, t_end=data.time, encoder=enc), procedure,
-                           segments=data.meta.get("segments"), source=source)
+    # the time stamps where the log has them; else detect_turns' nominal (k + 1) dt at the few samples it needs
+    return match_procedure(detect_turns(data.dtheta, data.dt, t_end=getattr(data, "t_stamp", None), encoder=enc),
+                           procedure, segments=data.meta.get("segments"), source=source)
 
 
 def fit_stats(stats: BlockStats, model: str = "default", *, prior: ErrorTable | None = None,

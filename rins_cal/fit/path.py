@@ -111,13 +111,15 @@ def _simplify(t, y, tol) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
-def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom):
+def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom, t_start=None):
     """(sample-end times strictly inside the turn, cumulative angle there, total over the
-    samples that touch the turn) for turn segment ``i``."""
+    samples that touch the turn) for turn segment ``i``; ``t_start``: ``t_end - dt``, formed
+    once by the caller."""
     ta, tb = segs.t0[i], segs.t0[i] + segs.duration[i]
     eps = 1e-6 * dt
+    t_start = t_end - dt if t_start is None else t_start
     j0 = int(np.searchsorted(t_end, ta + eps, side="right"))        # first sample ending after ta
-    j1 = int(np.searchsorted(t_end - dt, tb - eps, side="left"))    # first sample starting at or after tb
+    j1 = int(np.searchsorted(t_start, tb - eps, side="left"))       # first sample starting at or after tb
     if j1 <= j0:
         return None
     a = segs.axis_b[i]
@@ -156,6 +158,7 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
     k_nominal = np.arange(len(t_end)) if k_nominal is None else k_nominal
     cols = {k: [] for k in ("t0", "duration", "kind", "axis_b", "rate", "mat_bs0", "label", "field_b", "parent")}
     sources = [""] * len(segs)
+    t_start = None
 
     def add(t0, d, kind, axis, rate, mat, label, fld, parent):
         for k, v in zip(cols, (t0, d, kind, axis, rate, mat, label, fld, parent)):
@@ -168,7 +171,9 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
                 segs.field_b[i], i)
             continue
         ta, tb, A = float(segs.t0[i]), float(segs.t0[i] + d), float(angles[i])
-        meas = _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nominal)
+        if t_start is None:
+            t_start = t_end - dt
+        meas = _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nominal, t_start)
         tt, yy = np.array([ta, tb]), np.array([0.0, A])
         sources[i] = "constant rate"
         if meas is not None:

@@ -45,14 +45,25 @@ def check_meta(meta: dict, source=None) -> None:
                                  key=f"meta.segments.{k}[{i}]", fix="repair the segment table")
 
 
+#: leading samples looked at before a whole-record pass (a record that is not all zero or constant
+#: almost always shows it there)
+_HEAD = 4096
+
+
 def check_data(data, source=None) -> None:
-    """NaN/inf, constant or all-zero data, and the scale of the increments."""
+    """NaN/inf, constant or all-zero data, and the scale of the increments.
+
+    Each check looks at the whole record only where a cheap test cannot decide: the sum
+    (one pass, no temporary) is finite for finite data; a record that is not all zero or
+    not constant almost always shows it in its first samples."""
     check_meta(data.meta, source)
     for name in ("dtheta", "dv", "q_ns", "t_stamp", "encoder"):
         a = getattr(data, name, None)
         if a is None:
             continue
         a = np.asarray(a)
+        if a.dtype.kind == "f" and math.isfinite(float(np.add.reduce(a, axis=None))):
+            continue
         a = a.reshape(len(a), -1)
         bad = ~np.isfinite(a)
         if bad.any():
@@ -61,10 +72,11 @@ def check_data(data, source=None) -> None:
                              source=source, key=name, fix="repair or cut the log; the fit does not guess lost samples")
     for name in ("dtheta", "dv"):
         a = getattr(data, name)
-        if not np.any(a):
+        head = a[:_HEAD]
+        if not np.any(head) and not np.any(a):
             raise InputError(f"{name} is all zero", source=source, key=name,
                              fix="the log holds no sensor data: check the column mapping of the import")
-        if np.all(a == a[0]):
+        if np.all(head == a[0]) and np.all(a == a[0]):
             raise InputError(f"{name} is the same in every sample", source=source, key=name,
                              fix="a sensor on a turning table cannot give constant increments: check the log")
     seg = data.meta.get("segments") or {}
@@ -78,14 +90,14 @@ def check_data(data, source=None) -> None:
     w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
     g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
     rates, forces = [], []
-    t_end = np.asarray(data.time, dtype=float)          # time stamps where the log has them
+    find = _time_search(data)                           # on the time stamps where the log has them
     for a, d in zip(t0[kind == 0], dur[kind == 0]):
-        k0 = int(np.searchsorted(t_end, a + dt, side="left")) + 1
-        k1 = int(np.searchsorted(t_end, a + d, side="right")) - 1
+        k0 = find(a + dt, "left") + 1
+        k1 = find(a + d, "right") - 1
         if k1 - k0 < 10:
             continue
-        rates.append(np.linalg.norm(data.dtheta[k0:k1].mean(axis=0)) / dt)
-        forces.append(np.linalg.norm(data.dv[k0:k1].mean(axis=0)) / dt)
+        rates.append(np.linalg.norm(_mean(data.dtheta[k0:k1])) / dt)
+        forces.append(np.linalg.norm(_mean(data.dv[k0:k1])) / dt)
     if not rates:
         return
     for what, meas, ref, tol, unit in (("angular rate", float(np.median(rates)), w_ie, 0.25, "rad/s"),
@@ -103,3 +115,30 @@ def check_data(data, source=None) -> None:
                          "these cannot be increments in SI units" + (f" (looks like {'; or '.join(guess)})" if guess else ""),
                          source=source, key="dtheta" if what == "angular rate" else "dv",
                          fix="increments in rad and m/s per sample; convert the units in the import mapping")
+
+
+def _mean(x: np.ndarray) -> np.ndarray:
+    """Mean of the rows of ``x`` (m, 3); einsum's sum, several times faster than numpy's
+    row-by-row reduction over a C-ordered block."""
+    return np.einsum("ij->j", x) / len(x)
+
+
+def _time_search(data):
+    """``find(t, side)``: ``np.searchsorted(data.time, t, side)`` without forming the time of
+    every sample where the log has no stamps (``data.time`` is then ``(k + 1) / rate_hz``:
+    the index is computed and checked against the same expression around it)."""
+    stamps = getattr(data, "t_stamp", None)
+    if stamps is not None:
+        t_end = np.asarray(stamps, dtype=float)
+        return lambda t, side: int(np.searchsorted(t_end, t, side=side))
+    n, rate = data.n, float(data.rate_hz)
+
+    def find(t, side):
+        k = min(max(int(math.floor(t * rate)) - 1, 0), n)       # near the answer
+        lo, hi = max(k - 4, 0), min(k + 4, n)
+        near = (np.arange(lo, hi) + 1.0) / rate                  # as ImuData.time forms them
+        j = lo + int(np.searchsorted(near, t, side=side))
+        if (j == lo and lo > 0) or (j == hi and hi < n):         # not bracketed: the general way
+            return int(np.searchsorted(data.time, t, side=side))
+        return j
+    return find

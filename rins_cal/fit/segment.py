@@ -40,6 +40,10 @@ class Detected:
     missing: float = 0.0     # rad, rotation filled in for dropped samples (its uncertainty)
 
 
+#: samples a screening pass handles at once (its buffers stay in the cache)
+_SCREEN_SPAN = 1 << 16
+
+
 def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, window: float = 0.5,
                  merge_gap: float = 1.0, t_end: np.ndarray | None = None,
                  encoder: np.ndarray | None = None) -> list[Detected]:
@@ -49,21 +53,46 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
     that dropped samples do not shift the times. ``encoder`` (n, 2): the gimbal encoder angles
     where the log has them; a sample is then moving when either the gyro or an encoder says
     so (the encoder sees the table move without the gyro's noise and quantisation, the gyro
-    sees a turn of an encoder that is not read out)."""
+    sees a turn of an encoder that is not read out).
+
+    The mean rate of sample ``k`` is that of the window ``[lo, hi)``, ``lo = k - w // 2``
+    (clipped to the record), ``hi = lo + w`` (clipped), ``w`` samples of ``window`` seconds.
+    It is evaluated exactly only where it can exceed the threshold: a screening pass bounds
+    the window sum by the sums of ``|dtheta|`` (and of the encoder's ``|increments|``) over
+    the two chunks of ``w`` samples that hold the window, and most of a calibration record
+    (the stops) is cleared by the bound alone."""
     n = len(dtheta)
-    t_end = (np.arange(n) + 1.0) * dt if t_end is None else np.asarray(t_end, dtype=float)
+    if n == 0:
+        return []
     w = max(1, int(round(window / dt)))
-    cs = np.zeros((n + 1, 3))
-    np.cumsum(dtheta, axis=0, out=cs[1:])
-    lo = np.clip(np.arange(n) - w // 2, 0, n)
-    hi = np.clip(lo + w, 0, n)
-    rate = np.linalg.norm(cs[hi] - cs[lo], axis=1) / ((hi - lo) * dt)
-    moving = rate > threshold
-    if encoder is not None and len(encoder) == n:
-        enc = np.unwrap(np.asarray(encoder, dtype=float), axis=0)
-        ce = np.vstack([enc[:1], enc])                 # angle at the start of each sample ~ end of the previous
-        erate = np.max(np.abs(ce[hi] - ce[lo]), axis=1) / ((hi - lo) * dt)
-        moving |= erate > threshold
+    enc = encoder if encoder is not None and len(encoder) == n else None
+
+    def window_of(k):
+        lo = np.clip(k - w // 2, 0, n)
+        return lo, np.clip(lo + w, 0, n)
+
+    cand = _screen(dtheta, enc, w, threshold * w * dt)
+    moving = np.zeros(n, dtype=bool)
+    for j0, j1 in _runs(cand):
+        k0 = 0 if j0 == 0 else j0 * w + w // 2                 # samples whose window starts in chunks j0 .. j1-1
+        k1 = min(n, j1 * w + w // 2) if j1 < len(cand) else n
+        if k1 <= k0:
+            continue
+        k = np.arange(k0, k1)
+        lo, hi = window_of(k)
+        a, b = int(lo[0]), int(hi[-1])
+        cs = np.zeros((b - a + 1, 3))
+        np.cumsum(dtheta[a:b], axis=0, out=cs[1:])
+        rate = np.linalg.norm(cs[hi - a] - cs[lo - a], axis=1) / ((hi - lo) * dt)
+        mv = rate > threshold
+        if enc is not None:
+            e0 = max(a - 1, 0)
+            ue = np.unwrap(np.asarray(enc[e0:b], dtype=float), axis=0)
+            # the angle at the start of sample i is that at the end of sample i - 1 (sample 0: its own)
+            ce = lambda i: ue[np.maximum(i - 1, 0) - e0]        # noqa: E731
+            erate = np.max(np.abs(ce(hi) - ce(lo)), axis=1) / ((hi - lo) * dt)
+            mv |= erate > threshold
+        moving[k0:k1] = mv
     if not moving.any():
         return []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
@@ -75,20 +104,72 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
             merged[-1][1] = b
         else:
             merged.append([a, b])
-    # dropped samples (gaps in the stamps): their rotation is the mean of their neighbours'
-    miss = np.zeros(n)
-    miss[1:] = np.maximum(np.round(np.diff(t_end) / dt) - 1.0, 0.0)
+    t_at = (lambda k: (k + 1.0) * dt) if t_end is None else (lambda k: float(t_end[k]))
     out = []
     for a, b in merged:
-        a0, b0 = max(0, a - w), min(n, b + w)
-        rot = cs[b0] - cs[a0]
+        a0, b0 = max(0, int(a) - w), min(n, int(b) + w)
+        rot = np.add.reduce(dtheta[a0:b0], axis=0)
         filled = 0.0
-        for k in np.flatnonzero(miss[a0 + 1:b0]) + a0 + 1:
-            fill = miss[k] * 0.5 * (dtheta[k - 1] + dtheta[k])
-            rot = rot + fill
-            filled += float(np.linalg.norm(fill))
-        out.append(Detected(float(t_end[a0] - dt), float(t_end[b0 - 1]), rot, filled))
+        if t_end is not None and b0 - a0 > 1:
+            # dropped samples (gaps in the stamps): their rotation is the mean of their neighbours'
+            te = np.asarray(t_end[a0:b0], dtype=float)
+            miss = np.maximum(np.round(np.diff(te) / dt) - 1.0, 0.0)       # before samples a0+1 .. b0-1
+            for k in np.flatnonzero(miss) + a0 + 1:
+                fill = miss[k - a0 - 1] * 0.5 * (dtheta[k - 1] + dtheta[k])
+                rot = rot + fill
+                filled += float(np.linalg.norm(fill))
+        out.append(Detected(float(t_at(a0) - dt), float(t_at(b0 - 1)), rot, filled))
     return out
+
+
+def _screen(dtheta, enc, w: int, limit: float) -> np.ndarray:
+    """Per chunk ``j`` of ``w`` samples: whether a window starting in it may have a mean rate
+    above the threshold (``limit`` = threshold * w * dt). The bound is the norm of the sums of
+    ``|dtheta|`` over chunks ``j`` and ``j + 1`` (the encoder: the largest channel's sum of
+    ``|increment|``, which bounds its unwrapped change); the last two chunks, where windows
+    are clipped, are always evaluated."""
+    n = len(dtheta)
+    nch = -(-n // w)
+    bound = np.empty((nch, 3))
+    ebound = np.zeros((nch, 2)) if enc is not None else None
+    span = max(w, (_SCREEN_SPAN // w) * w)
+    buf = np.empty((3, span))
+    ebuf = np.empty((2, span)) if enc is not None else None
+    for s0 in range(0, n, span):
+        s1 = min(n, s0 + span)
+        m = s1 - s0
+        c0 = s0 // w
+        nc = -(-m // w)
+        blk = buf[:, :nc * w]
+        np.abs(dtheta[s0:s1].T, out=blk[:, :m])
+        blk[:, m:] = 0.0
+        bound[c0:c0 + nc] = np.add.reduce(blk.reshape(3, nc, w), axis=2).T
+        if enc is not None:
+            eb = ebuf[:, :nc * w]
+            lo = max(s0 - 1, 0)
+            e = np.asarray(enc[lo:s1], dtype=float)
+            eb[:, :m] = 0.0
+            if s0 == 0:
+                np.abs(np.diff(e, axis=0).T, out=eb[:, 1:m])
+            else:
+                np.abs(np.diff(e, axis=0).T, out=eb[:, :m])
+            eb[:, m:] = 0.0
+            ebound[c0:c0 + nc] = np.add.reduce(eb.reshape(2, nc, w), axis=2).T
+    pair = bound.copy()
+    pair[:-1] += bound[1:]
+    cand = np.sqrt(np.einsum("ij,ij->i", pair, pair)) >= limit * (1.0 - 1e-6)
+    if ebound is not None:
+        ep = ebound.copy()
+        ep[:-1] += ebound[1:]
+        cand |= np.max(ep, axis=1) >= limit * (1.0 - 1e-6)
+    cand[-2:] = True
+    return cand
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges ``[a, b)`` of the runs of True in ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist()))
 
 
 def match_procedure(detected: list[Detected], procedure: Procedure, *, segments: dict | None = None,

@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from ..config import InputError
@@ -123,25 +122,6 @@ class BlockStats:
         return self.sigma_accel / math.sqrt(self.dt)
 
 
-@numba.njit(cache=True)
-def _block_sums(x, starts, counts, sums, ss):
-    """Sum and centred sum of squares of each block of ``x`` (n, 3), two passes per block."""
-    for b in range(starts.shape[0]):
-        k0 = starts[b]
-        n = counts[b]
-        for c in range(3):
-            s = 0.0
-            for k in range(k0, k0 + n):
-                s += x[k, c]
-            sums[b, c] = s
-            mean = s / n
-            q = 0.0
-            for k in range(k0, k0 + n):
-                d = x[k, c] - mean
-                q += d * d
-            ss[b, c] = q
-
-
 def _block_edges(segs: Segments, t_end: np.ndarray, dt: float, block_time: float,
                  turn_blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample edges of the blocks, the segment of each block, and whether the block lies
@@ -242,21 +222,18 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
                 ke = t_end[starts[b] + j] + (m - kk[j]) * dt
                 gaps.append((b, ke - dt, ke))
     gaps = np.array(gaps, dtype=float).reshape(-1, 3)
-    nb = len(starts)
-    sg = np.empty((nb, 3))
-    qg = np.empty((nb, 3))
-    sa = np.empty((nb, 3))
-    qa = np.empty((nb, 3))
-    _block_sums(np.ascontiguousarray(data.dtheta), starts, counts, sg, qg)
-    _block_sums(np.ascontiguousarray(data.dv), starts, counts, sa, qa)
     stop = (segs.kind[owner] == 0) & pure
     dof = int(np.sum(counts[stop] - 1))
     if dof < 10:
         raise InputError("too few samples in the stops to estimate the sensor noise", source=source,
                          fix="record longer stops or a higher sample rate")
     ranges = [(int(a), int(a + c)) for a, c, s in zip(starts, counts, stop) if s]
-    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt, wobble=wobble)
-    var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt)
+    lengths = noise_lengths(dt)
+    # one pass over each triad: the block sums and the moments of the noise analysis together
+    sg, mom_g = block_pass(data.dtheta, starts, counts, stop, lengths)
+    sa, mom_a = block_pass(data.dv, starts, counts, stop, lengths)
+    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt, wobble=wobble, moments=mom_g)
+    var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt, moments=mom_a)
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
     path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"])
@@ -340,7 +317,12 @@ def _is_lattice(v, q) -> bool:
     return bool(np.max(np.abs(k - np.round(k))) < 1e-6)
 
 
-def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | None = None):
+def noise_lengths(dt: float) -> list[int]:
+    """The sum lengths (samples) that the noise analysis compares at sample interval ``dt``."""
+    return [L for L in NOISE_LENGTHS if L * dt <= MAX_NOISE_SPAN] or [1]
+
+
+def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | None = None, moments=None):
     """White noise and quantisation of one sensor triad from sums of ``L`` samples.
 
     Inside the stops the differences of adjacent sums of ``L`` samples,
@@ -355,23 +337,17 @@ def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | N
     half of ``E[D^2]`` (at 100 Hz with a 1 arcsec quantum that is beyond a minute: the
     remainder is a slow sawtooth at short lengths, not a random number); otherwise both are
     fitted by least squares over the lengths. Lengths go to 5 min (factors of 1.5), where a
-    bias instability of hours is still negligible in a difference. Returns (s2 (3,),
-    rms remainder (3,), table).
+    bias instability of hours is still negligible in a difference. ``moments``: the sums of
+    squared differences and their counts for these ranges, where :func:`block_pass` has
+    already formed them (else they are formed here). Returns (s2 (3,), rms remainder (3,),
+    table).
     """
-    lengths = [L for L in NOISE_LENGTHS if L * dt <= MAX_NOISE_SPAN] or [1]
-    ms = np.zeros((len(lengths), 3))
-    cnt = np.zeros(len(lengths))
-    for a, b in ranges:
-        cs = np.zeros((b - a + 1, 3))
-        np.cumsum(x[a:b] - x[a:b].mean(axis=0), axis=0, out=cs[1:])
-        for i, L in enumerate(lengths):
-            m = (b - a) // L
-            if m < 3:
-                continue
-            e = cs[0:m * L + 1:L]
-            d = np.diff(e, n=2, axis=0)
-            ms[i] += np.sum(d * d, axis=0)
-            cnt[i] += m - 1
+    lengths = noise_lengths(dt)
+    if moments is None:
+        starts = np.array([a for a, _ in ranges], dtype=np.int64)
+        counts = np.array([b - a for a, b in ranges], dtype=np.int64)
+        _, moments = block_pass(x, starts, counts, np.ones(len(ranges), dtype=bool), lengths)
+    ms, cnt = moments
     ok = cnt > 0
     if not np.any(ok):
         raise InputError("the stops are too short to estimate the sensor noise", fix="record longer stops")
@@ -405,6 +381,54 @@ def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | N
     table = {"lengths": Ls.astype(int).tolist(), "mean_square_difference": msd.tolist(), "count": n_ok.tolist(),
              "quantum": quantum.tolist(), "model": "E[(S_j+1 - S_j)^2] = 2 L s2 + 6 rq2"}
     return s2, np.sqrt(rq2), table
+
+
+def block_pass(x: np.ndarray, starts: np.ndarray, counts: np.ndarray, noise: np.ndarray,
+               lengths) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """One pass over a triad ``x`` (n, 3): the sum of each block (B, 3) and, over the blocks
+    where ``noise`` is set, the sums of ``(S_j+1 - S_j)^2`` of the block's centred data for
+    sums ``S_j`` of ``L`` consecutive samples (``(len(lengths), 3)``), with their counts: the
+    moments of :func:`noise_from_block_lengths`.
+
+    Each block is copied once, axis by axis, into a contiguous buffer allocated once (a
+    fresh process pays for every new page it touches; a block of a few hundred kB stays in
+    the cache) and summed there pairwise (numpy's sum along a contiguous axis). The sums
+    ``S_j`` are differences of the centred cumulative sum taken at every ``L``-th sample
+    (``L = 1``: the samples themselves). No numba: its start-up would cost a fresh
+    ``rins-cal fit`` more than the whole reduction."""
+    k = x.shape[1]
+    sums = np.empty((len(starts), k))
+    ms = np.zeros((len(lengths), k))
+    cnt = np.zeros(len(lengths))
+    if len(starts) == 0:
+        return sums, (ms, cnt)
+    width = int(np.max(counts))
+    col = np.empty((k, width))
+    cs = np.zeros((k, width + 1))
+    d1 = np.empty((k, width))
+    d2 = np.empty((k, width))
+    part = np.empty(k)
+    for b, (k0, n, use) in enumerate(zip(starts.tolist(), counts.tolist(), noise.tolist())):
+        blk = col[:, :n]
+        np.copyto(blk, x[k0:k0 + n].T)
+        np.add.reduce(blk, axis=1, out=sums[b])
+        if not use:
+            continue
+        np.subtract(blk, (sums[b] / n)[:, None], out=blk)        # centred: the cumulative sum stays small
+        np.cumsum(blk, axis=1, out=cs[:, 1:n + 1])
+        for i, L in enumerate(lengths):
+            m = n // L
+            if m < 3:
+                continue
+            if L == 1:
+                s_ = blk
+            else:
+                e = cs[:, 0:m * L + 1:L]                           # the m + 1 edges of the sums
+                s_ = np.subtract(e[:, 1:], e[:, :-1], out=d1[:, :m])
+            d = np.subtract(s_[:, 1:], s_[:, :-1], out=d2[:, :m - 1])     # S_j+1 - S_j
+            ms[i] += np.einsum("ij,ij->i", d, d, out=part)
+            cnt[i] += m - 1
+    return sums, (ms, cnt)
 
 
 def _nnls2(A, y):
