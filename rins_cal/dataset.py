@@ -406,6 +406,7 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
                 a = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
                 if verify:
                     _verify_mapped(path, k, a, m)
+                    a._rins_verified = True           # CRC and finiteness: checks need not look again
                 else:
                     a._rins_member = (path, m)
                 arrays[k] = a

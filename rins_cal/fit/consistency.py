@@ -39,48 +39,75 @@ Z_ESTIMATE = 5.0
 def _leverages(g, values, n) -> np.ndarray:
     """tr(A P A^T) of the block factors (the first ``n`` factors of the graph, 3 rows each):
     the diagonal of the hat matrix ``J H^-1 J^T`` summed per factor, from the sparse
-    Jacobian of the linearised graph (one sparse LU of ``H = J^T J``)."""
-    import scipy.sparse as sp
-
+    Jacobian of the linearised graph (``H = J^T J``; dense up to 2500 columns, with numpy
+    alone: scipy's import would cost a fresh ``rins-cal fit`` half a second; beyond, one
+    sparse LU)."""
     lin = g.linearize(values)
     ij = lin.sparseJacobian_()
     ncol = values.dim()
     keep = ij[1] <= ncol                      # the last column is the right-hand side
     r = ij[0][keep].astype(np.int64) - 1
     c = ij[1][keep].astype(np.int64) - 1
-    J = sp.csc_matrix((ij[2][keep], (r, c)), shape=(int(ij[0].max()), ncol))
+    v = np.asarray(ij[2][keep], dtype=float)
+    if ncol <= 2500:                          # exact, dense
+        return _dense_leverages(_Rows(r, c, v), ncol, 3 * n).reshape(n, 3).sum(axis=1)
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    J = sp.csc_matrix((v, (r, c)), shape=(int(ij[0].max()), ncol))
     H = (J.T @ J).tocsc()
     Jb = J[:3 * n]
-    if ncol <= 2500:                          # exact, dense
-        return _dense_leverages(H.toarray(), Jb).reshape(n, 3).sum(axis=1)
     # larger graphs: the group sums only are needed; Hutchinson's estimator of
     # tr(J_g H^-1 J_g^T) with Rademacher probes, per group of blocks (see consistency_report)
-    import scipy.sparse.linalg as spla          # here only: its import costs a fresh process 0.3 s
-
     lu = spla.splu(H, permc_spec="MMD_AT_PLUS_A")
     return lu, Jb
 
 
-def _csr(m):
-    return m.tocsr() if hasattr(m, "tocsr") else m
+class _Rows:
+    """A sparse matrix from (row, column, value) triplets, its rows grouped by their number of
+    entries: ``groups(rows_below)`` yields (rows (R,), columns (R, k), values (R, k))."""
+
+    def __init__(self, r, c, v):
+        order = np.argsort(r, kind="stable")
+        self.r, self.c, self.v = r[order], c[order], v[order]
+        self.rows, first, self.count = np.unique(self.r, return_index=True, return_counts=True)
+        self.first = first
+
+    def groups(self, below=None):
+        sel = np.ones(len(self.rows), dtype=bool) if below is None else self.rows < below
+        for k in np.unique(self.count[sel]):
+            pick = np.flatnonzero(sel & (self.count == k))
+            idx = self.first[pick][:, None] + np.arange(k)[None, :]
+            yield self.rows[pick], self.c[idx], self.v[idx]
 
 
-def _dense_leverages(H: np.ndarray, Jb) -> np.ndarray:
-    """diag(J H^-1 J^T) for a sparse ``J``: ``H = L L^T`` (Cholesky), the rows of ``J L^-T``
-    squared and summed (the triangular inverse once, then a sparse product: a tenth of the
-    work of solving for every row of ``J``); a general solve where ``H`` is not numerically
-    positive definite."""
-    from scipy.linalg import lapack
+def _dense_leverages(J: _Rows, ncol: int, m: int) -> np.ndarray:
+    """diag(J H^-1 J^T) for the first ``m`` rows of a sparse ``J``, ``H = J^T J``: ``H`` summed
+    from the rows' outer products, ``H = L L^T`` (Cholesky), the rows of ``J L^-T`` squared
+    and summed (the triangular inverse once, then a gather per row: a tenth of the work of
+    solving for every row of ``J``); a general solve where ``H`` is not numerically positive
+    definite."""
+    H = np.zeros(ncol * ncol)
+    for _, C, V in J.groups():
+        H += np.bincount((C[:, :, None] * ncol + C[:, None, :]).ravel(),
+                         weights=(V[:, :, None] * V[:, None, :]).ravel(), minlength=ncol * ncol)
+    H = H.reshape(ncol, ncol)
+    out = np.zeros(m)
     try:
         low = np.linalg.cholesky(H)
-        inv, info = lapack.dtrtri(low, lower=1)
-        if info != 0:
-            raise np.linalg.LinAlgError("singular factor")
+        inv_t = np.ascontiguousarray(np.linalg.inv(low).T)      # row j: column j of L^-1
     except np.linalg.LinAlgError:
-        X = np.linalg.solve(H, Jb.toarray().T)
-        return np.einsum("ij,ji->i", Jb.toarray(), X)
-    W = np.asarray(_csr(Jb) @ np.ascontiguousarray(inv.T))
-    return np.einsum("ij,ij->i", W, W)
+        Jb = np.zeros((m, ncol))
+        for rows, C, V in J.groups(m):
+            np.add.at(Jb, (np.repeat(rows, C.shape[1]), C.ravel()), V.ravel())
+        X = np.linalg.solve(H, Jb.T)
+        return np.einsum("ij,ji->i", Jb, X)
+    for rows, C, V in J.groups(m):
+        step = max(1, (1 << 21) // max(1, C.shape[1] * ncol))   # a few MB of gathered columns at once
+        for a in range(0, len(rows), step):
+            W = np.einsum("rk,rkj->rj", V[a:a + step], inv_t[C[a:a + step]])
+            out[rows[a:a + step]] = np.einsum("rj,rj->r", W, W)
+    return out
 
 
 def _hutchinson(lu, Jb, stop, B, probes: int = 8) -> np.ndarray:

@@ -33,7 +33,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..procedure import Procedure, simulate_procedure
 from ..rotation import quat_to_mat, skew
@@ -198,6 +197,8 @@ def process_cramer_rao(scenario, procedure: Procedure, errors: SensorErrors, mod
     C = block_covariance(st.t_lo, st.t_hi, st.count.astype(float), d.dt, proc, mean_sb, f_b)
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1, user_api="blas"):      # BLAS threads are slower on a shared machine
+        import scipy.linalg as sla          # here: the bias-model choice imports this module, not scipy.linalg
+
         cf = sla.cho_factor(C)
         fisher = J.T @ sla.cho_solve(cf, J) + np.diag(sj.prior_info)
     return CramerRao(sj.names, np.linalg.inv(fisher), sj.p)

@@ -521,12 +521,13 @@ def fit(data, model: str = "default", *, prior: ErrorTable | None = None, option
 
 
 def _fit(data, model, prior, options, source) -> FitResult:
-    from .sanity import check_data
+    from .sanity import check_data, check_scale
     options = options or FitOptions()
-    check_data(data, source)
-    rows = segmentation(data, source)
+    check_data(data, source, scale=False)
     wob = (options.base_wobble, options.wobble_correlation or 600.0) if options.base_wobble else None
     stats = reduce_dataset(data, block_time=options.block_time, source=source, wobble=wob)
+    check_scale(stats, source)              # the units, from the block sums: before the turns are matched
+    rows = segmentation(data, source)
     res = fit_stats(stats, model, prior=prior, options=options, source=source)
     res.segmentation = rows
     return res

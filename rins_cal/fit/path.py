@@ -132,7 +132,7 @@ def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom, t_start=Non
     else:
         axis_s = segs.mat_bs0[i].T @ a
         inc = dtheta[j0:j1] @ axis_s - float(a @ w_b) * dt
-        kn = k_nom[j0:j1]
+        kn = np.arange(j0, j1) if k_nom is None else k_nom[j0:j1]       # None: contiguous samples
         if kn[-1] - kn[0] + 1 != len(kn):                    # dropped samples: fill with the neighbours' rate
             full = np.full(int(kn[-1] - kn[0] + 1), np.nan)
             full[kn - kn[0]] = inc
@@ -148,17 +148,16 @@ def _measured_angle(segs, i, t_end, dt, dtheta, encoder, w_b, k_nom, t_start=Non
 
 def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.ndarray, *,
                encoder: np.ndarray | None = None, k_nominal: np.ndarray | None = None,
-               tolerance: float = PATH_TOLERANCE):
+               tolerance: float = PATH_TOLERANCE, t_start: np.ndarray | None = None):
     """The segment table with every turn replaced by constant-rate pieces along its measured
     path (see the module docstring). ``t_end`` (n,) end time of each sample (nominal clock),
-    ``w_b`` the Earth rate in the base frame. Returns (Segments, parent (m',), angles (m,),
+    ``w_b`` the Earth rate in the base frame; ``t_start``: ``t_end - dt`` where the caller has it.
+    Returns (Segments, parent (m',), angles (m,),
     the source of each turn's path: "encoder", "gyro" or "constant rate")."""
     from .stats import Segments
     angles = turn_angles(segs)
-    k_nominal = np.arange(len(t_end)) if k_nominal is None else k_nominal
     cols = {k: [] for k in ("t0", "duration", "kind", "axis_b", "rate", "mat_bs0", "label", "field_b", "parent")}
     sources = [""] * len(segs)
-    t_start = None
 
     def add(t0, d, kind, axis, rate, mat, label, fld, parent):
         for k, v in zip(cols, (t0, d, kind, axis, rate, mat, label, fld, parent)):

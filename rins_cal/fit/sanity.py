@@ -14,7 +14,7 @@ import numpy as np
 from .. import earth
 from ..config import InputError
 
-__all__ = ["check_data", "check_meta"]
+__all__ = ["check_data", "check_meta", "check_scale"]
 
 _RATIOS = ((180.0 / math.pi, "degrees instead of radians"), (math.pi / 180.0, "radians read as degrees"),
            (1.0 / 9.80665, "units of g instead of m/s"), (9.80665, "m/s read as g"))
@@ -50,16 +50,18 @@ def check_meta(meta: dict, source=None) -> None:
 _HEAD = 4096
 
 
-def check_data(data, source=None) -> None:
-    """NaN/inf, constant or all-zero data, and the scale of the increments.
+def check_data(data, source=None, *, scale: bool = True) -> None:
+    """NaN/inf, constant or all-zero data, and (``scale``) the scale of the increments.
 
     Each check looks at the whole record only where a cheap test cannot decide: the sum
-    (one pass, no temporary) is finite for finite data; a record that is not all zero or
-    not constant almost always shows it in its first samples."""
+    (one pass, no temporary) is finite for finite data (a member that
+    :func:`rins_cal.dataset.read_dataset` has verified is not looked at again); a record
+    that is not all zero or not constant almost always shows it in its first samples.
+    ``scale=False``: the scale is left to :func:`check_scale` on the block sums (the fit)."""
     check_meta(data.meta, source)
     for name in ("dtheta", "dv", "q_ns", "t_stamp", "encoder"):
         a = getattr(data, name, None)
-        if a is None:
+        if a is None or getattr(a, "_rins_verified", False):
             continue
         a = np.asarray(a)
         if a.dtype.kind == "f" and math.isfinite(float(np.add.reduce(a, axis=None))):
@@ -81,14 +83,11 @@ def check_data(data, source=None) -> None:
                              fix="a sensor on a turning table cannot give constant increments: check the log")
     seg = data.meta.get("segments") or {}
     kind = np.asarray(seg.get("kind", []))
-    if kind.size == 0:
+    if kind.size == 0 or not scale:
         return
     t0 = np.asarray(seg["t0"], dtype=float)
     dur = np.asarray(seg["duration"], dtype=float)
     dt = data.dt
-    site = data.meta["site"]
-    w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
-    g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
     rates, forces = [], []
     find = _time_search(data)                           # on the time stamps where the log has them
     for a, d in zip(t0[kind == 0], dur[kind == 0]):
@@ -98,8 +97,33 @@ def check_data(data, source=None) -> None:
             continue
         rates.append(np.linalg.norm(_mean(data.dtheta[k0:k1])) / dt)
         forces.append(np.linalg.norm(_mean(data.dv[k0:k1])) / dt)
+    _check_scale(data.meta, dt, rates, forces, source)
+
+
+def check_scale(stats, source=None) -> None:
+    """The scale check of :func:`check_data` on the block sums of
+    :func:`rins_cal.fit.stats.reduce_dataset` (no pass over the samples): the mean rate and
+    specific force of each stop from the sums of its blocks."""
+    segs = stats.segments
+    rates, forces = [], []
+    pure = stats.pure if stats.pure is not None else np.ones(len(stats.seg), dtype=bool)
+    for i in np.flatnonzero(segs.kind == 0):
+        sel = (stats.seg == i) & pure
+        n = int(np.sum(stats.count[sel]))
+        if n < 10:
+            continue
+        rates.append(np.linalg.norm(stats.sum_dtheta[sel].sum(axis=0) / n) / stats.dt)
+        forces.append(np.linalg.norm(stats.sum_dv[sel].sum(axis=0) / n) / stats.dt)
+    _check_scale(stats.meta, stats.dt, rates, forces, source)
+
+
+def _check_scale(meta, dt, rates, forces, source) -> None:
+    """The median stop rate and specific force against the site's Earth rate and gravity."""
     if not rates:
         return
+    site = meta["site"]
+    w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
+    g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
     for what, meas, ref, tol, unit in (("angular rate", float(np.median(rates)), w_ie, 0.25, "rad/s"),
                                        ("specific force", float(np.median(forces)), g, 0.1, "m/s^2")):
         ratio = meas / ref

@@ -72,7 +72,7 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
         return lo, np.clip(lo + w, 0, n)
 
     cand = _screen(dtheta, enc, w, threshold * w * dt)
-    moving = np.zeros(n, dtype=bool)
+    runs = []                   # runs of moving samples; between candidate ranges nothing moves
     for j0, j1 in _runs(cand):
         k0 = 0 if j0 == 0 else j0 * w + w // 2                 # samples whose window starts in chunks j0 .. j1-1
         k1 = min(n, j1 * w + w // 2) if j1 < len(cand) else n
@@ -92,11 +92,9 @@ def detect_turns(dtheta: np.ndarray, dt: float, *, threshold: float = 1e-3, wind
             ce = lambda i: ue[np.maximum(i - 1, 0) - e0]        # noqa: E731
             erate = np.max(np.abs(ce(hi) - ce(lo)), axis=1) / ((hi - lo) * dt)
             mv |= erate > threshold
-        moving[k0:k1] = mv
-    if not moving.any():
+        runs += [(k0 + a, k0 + b) for a, b in _runs(mv)]
+    if not runs:
         return []
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
-    runs = list(zip(edges[0::2], edges[1::2]))
     merged = [list(runs[0])]
     gap = int(round(merge_gap / dt))
     for a, b in runs[1:]:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg as sla
 
 from .. import units
 from .crb_process import Processes, axis_covariances, wobble_functionals
@@ -62,20 +61,23 @@ def _linear_problem(pb, values):
 
 def _reml(r, J, Pi, blocks) -> float:
     """-2 log of the restricted likelihood; the covariance of the rows ``j::6`` is ``blocks[j]``
-    (the six sensor axes independent)."""
+    (the six sensor axes independent). numpy alone (the Cholesky factor for the determinant,
+    refusing a matrix that is not positive definite; a solve for the rest): the matrices are
+    a few hundred rows, and scipy.linalg would cost a fresh ``rins-cal fit`` its import."""
     ci_r = np.empty_like(r)
     ci_J = np.empty_like(J)
     logdet = 0.0
     for j, c in enumerate(blocks):
-        cf = sla.cho_factor(c)
-        ci_r[j::6] = sla.cho_solve(cf, r[j::6])
-        ci_J[j::6] = sla.cho_solve(cf, J[j::6])
-        logdet += 2.0 * float(np.sum(np.log(np.diag(cf[0]))))
+        low = np.linalg.cholesky(c)
+        sol = np.linalg.solve(c, np.column_stack([r[j::6], J[j::6]]))
+        ci_r[j::6] = sol[:, 0]
+        ci_J[j::6] = sol[:, 1:]
+        logdet += 2.0 * float(np.sum(np.log(np.diag(low))))
     A = J.T @ ci_J + np.diag(Pi)
     b = J.T @ ci_r
-    ca = sla.cho_factor(A)
-    quad = float(r @ ci_r - b @ sla.cho_solve(ca, b))
-    return quad + logdet + 2.0 * float(np.sum(np.log(np.diag(ca[0]))))
+    ca = np.linalg.cholesky(A)
+    quad = float(r @ ci_r - b @ np.linalg.solve(A, b))
+    return quad + logdet + 2.0 * float(np.sum(np.log(np.diag(ca))))
 
 
 def _wobble_blocks(st, mean_sb, f_b, wobble) -> list:

@@ -123,7 +123,7 @@ class BlockStats:
 
 
 def _block_edges(segs: Segments, t_end: np.ndarray, dt: float, block_time: float,
-                 turn_blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 turn_blocks: int, t_start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample edges of the blocks, the segment of each block, and whether the block lies
     wholly inside its segment (a sample that straddles a segment boundary is a block of its
     own: the model integrates across the boundary, the noise estimate leaves it out).
@@ -131,7 +131,7 @@ def _block_edges(segs: Segments, t_end: np.ndarray, dt: float, block_time: float
     were dropped)."""
     n = len(t_end)
     eps = 1e-6 * dt
-    t_start = t_end - dt
+    t_start = t_end - dt if t_start is None else t_start
     edges = [0]
     owner: list[int] = []
     pure: list[bool] = []
@@ -172,12 +172,15 @@ def sample_clock(data, source=None) -> tuple[np.ndarray, np.ndarray, dict]:
     stamps is a dropped sample, and the samples sit on the nominal clock
     ``t_k = (k + 1) dt``, so the block lengths and the Earth-rate integration use the sample
     clock, not the jittered stamps (the least-squares interval of the stamps is reported and
-    must agree with the rate to 1e-3). Returns (t_end (n,), index (n,), summary)."""
+    must agree with the rate to 1e-3). Returns (t_end (n,), index (n,) or None where it is
+    ``arange(n)`` (no stamps), summary)."""
     dt = data.dt
     n = data.n
     ts = getattr(data, "t_stamp", None)
-    if ts is None:
-        return (np.arange(n) + 1.0) * dt, np.arange(n, dtype=np.int64), {}
+    if ts is None:           # (k + 1) dt, formed in place: one array, not three; the index is k itself
+        t_end = np.arange(1.0, n + 1.0)
+        np.multiply(t_end, dt, out=t_end)
+        return t_end, None, {}
     ts = np.asarray(ts, dtype=float)
     k = np.round((ts - ts[0]) / dt).astype(np.int64) + int(round(ts[0] / dt - 1.0))
     if np.any(np.diff(k) < 1):
@@ -210,12 +213,14 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     if abs(segs.end - t_end[-1]) > 1.5 * dt:
         raise InputError(f"the segment table covers {segs.end:g} s but the data {t_end[-1]:g} s",
                          source=source, fix="the dataset is inconsistent: regenerate it")
-    edges, owner, pure = _block_edges(segs, t_end, dt, block_time, turn_blocks)
+    t_start = t_end - dt                     # formed once: the block edges and the turn paths search it
+    edges, owner, pure = _block_edges(segs, t_end, dt, block_time, turn_blocks, t_start)
     starts = edges[:-1]
     counts = np.diff(edges)
     times = np.stack([t_end[starts] - dt, t_end[edges[1:] - 1]], axis=1)
     gaps = []
-    for b in np.flatnonzero((k_nom[edges[1:] - 1] - k_nom[starts] + 1) != counts):
+    gapped = [] if k_nom is None else np.flatnonzero((k_nom[edges[1:] - 1] - k_nom[starts] + 1) != counts)
+    for b in gapped:
         kk = k_nom[starts[b]:edges[b + 1]]
         for j in np.flatnonzero(np.diff(kk) > 1):
             for m in range(int(kk[j]) + 1, int(kk[j + 1])):
@@ -236,7 +241,7 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt, moments=mom_a)
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
-    path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"])
+    path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"], t_start)
     st = BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
                     rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
     st.path_source = sources
@@ -275,7 +280,7 @@ def _path_edges(st, sources, data, ranges):
     return n_edge, extra
 
 
-def _turn_paths(data, segs, t_end, k_nom, quantum):
+def _turn_paths(data, segs, t_end, k_nom, quantum, t_start=None):
     """The turns along their measured paths (:mod:`rins_cal.fit.path`)."""
     from .. import earth
     from .path import PATH_TOLERANCE, turn_paths
@@ -285,7 +290,7 @@ def _turn_paths(data, segs, t_end, k_nom, quantum):
     w_n = earth.earth_rate_n(float(site.get("lat", 0.0)))
     mat_nb = np.array(data.meta.get("base_nominal", np.eye(3)), dtype=float)
     return turn_paths(segs, t_end, data.dt, data.dtheta, mat_nb.T @ w_n, encoder=getattr(data, "encoder", None),
-                      k_nominal=k_nom, tolerance=PATH_TOLERANCE + float(np.max(quantum)))
+                      k_nominal=k_nom, tolerance=PATH_TOLERANCE + float(np.max(quantum)), t_start=t_start)
 
 
 #: sums of this many samples are compared (at most ``MAX_NOISE_SPAN`` seconds long)
@@ -298,16 +303,22 @@ def detect_quantum(x: np.ndarray, max_samples: int = 200_000) -> np.ndarray:
     counts times a scale, as an RLG or a V/F converter delivers them), else 0."""
     out = np.zeros(x.shape[1])
     step = max(1, x.shape[0] // max_samples)
+    sub = np.abs(x[::step]).T.copy()          # the rows looked at, gathered once
     for c in range(x.shape[1]):
-        v = np.abs(x[::step, c])
+        v = sub[c]
         nz = v[v > 0]
         if nz.size < 10:
             continue
         m = float(nz.min())
-        for d in range(1, 257):        # the smallest increment is d quanta
-            q = m / d
-            if _is_lattice(nz[:2000], q) and _is_lattice(nz, q):
-                out[c] = q
+        d = np.arange(1, 257)           # the smallest increment is d quanta
+        q = m / d
+        cand = np.arange(len(q))
+        for head in (nz[:50], nz[:2000]):            # every candidate at once, on the first samples
+            k = head[:, None] / q[None, cand]
+            cand = cand[np.max(np.abs(k - np.round(k)), axis=0) < 1e-6]
+        for j in cand:
+            if _is_lattice(nz, float(q[j])):
+                out[c] = float(q[j])
                 break
     return out
 
@@ -383,6 +394,10 @@ def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | N
     return s2, np.sqrt(rq2), table
 
 
+#: blocks of equal length that :func:`block_pass` treats together (numpy's per-call cost shared)
+_GROUP = 8
+
+
 def block_pass(x: np.ndarray, starts: np.ndarray, counts: np.ndarray, noise: np.ndarray,
                lengths) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """One pass over a triad ``x`` (n, 3): the sum of each block (B, 3) and, over the blocks
@@ -390,32 +405,51 @@ def block_pass(x: np.ndarray, starts: np.ndarray, counts: np.ndarray, noise: np.
     sums ``S_j`` of ``L`` consecutive samples (``(len(lengths), 3)``), with their counts: the
     moments of :func:`noise_from_block_lengths`.
 
-    Each block is copied once, axis by axis, into a contiguous buffer allocated once (a
-    fresh process pays for every new page it touches; a block of a few hundred kB stays in
-    the cache) and summed there pairwise (numpy's sum along a contiguous axis). The sums
-    ``S_j`` are differences of the centred cumulative sum taken at every ``L``-th sample
-    (``L = 1``: the samples themselves). No numba: its start-up would cost a fresh
-    ``rins-cal fit`` more than the whole reduction."""
+    Blocks of equal length (the stops' blocks mostly are) go in groups of ``_GROUP``: each
+    is copied once, axis by axis, into a row of a contiguous buffer allocated once (a fresh
+    process pays for every new page it touches; the group stays in the cache) and summed
+    there pairwise (numpy's sum along a contiguous axis). The sums ``S_j`` are differences
+    of the block's centred cumulative sum taken at every ``L``-th sample (``L = 1``: the
+    samples themselves). No numba: its start-up would cost a fresh ``rins-cal fit`` more
+    than the whole reduction."""
     k = x.shape[1]
     sums = np.empty((len(starts), k))
     ms = np.zeros((len(lengths), k))
     cnt = np.zeros(len(lengths))
     if len(starts) == 0:
         return sums, (ms, cnt)
-    width = int(np.max(counts))
-    col = np.empty((k, width))
-    cs = np.zeros((k, width + 1))
-    d1 = np.empty((k, width))
-    d2 = np.empty((k, width))
-    part = np.empty(k)
-    for b, (k0, n, use) in enumerate(zip(starts.tolist(), counts.tolist(), noise.tolist())):
-        blk = col[:, :n]
-        np.copyto(blk, x[k0:k0 + n].T)
-        np.add.reduce(blk, axis=1, out=sums[b])
-        if not use:
-            continue
-        np.subtract(blk, (sums[b] / n)[:, None], out=blk)        # centred: the cumulative sum stays small
-        np.cumsum(blk, axis=1, out=cs[:, 1:n + 1])
+    starts = np.asarray(starts, dtype=np.int64)
+    counts = np.asarray(counts, dtype=np.int64)
+    noise = np.asarray(noise, dtype=bool)
+    for b in np.flatnonzero(~noise):                      # turn and boundary blocks: sums only
+        sums[b] = np.add.reduce(np.ascontiguousarray(x[starts[b]:starts[b] + counts[b]].T), axis=1)
+    idx = np.flatnonzero(noise)
+    if idx.size == 0:
+        return sums, (ms, cnt)
+    width = int(np.max(counts[idx]))
+    rows = _GROUP * k
+    col = np.empty((rows, width))
+    cs = np.zeros((rows, width + 1))
+    d1 = np.empty((rows, width))
+    d2 = np.empty((rows, width))
+    part = np.empty(rows)
+    order = idx[np.argsort(counts[idx], kind="stable")]
+    groups = []
+    for b in order.tolist():
+        if groups and counts[groups[-1][0]] == counts[b] and len(groups[-1]) < _GROUP:
+            groups[-1].append(b)
+        else:
+            groups.append([b])
+    for grp in groups:
+        n = int(counts[grp[0]])
+        r = len(grp) * k
+        blk = col[:r, :n]
+        for g, b in enumerate(grp):
+            np.copyto(blk[g * k:(g + 1) * k], x[starts[b]:starts[b] + n].T)
+        tot = np.add.reduce(blk, axis=1)
+        sums[grp] = tot.reshape(len(grp), k)
+        np.subtract(blk, (tot / n)[:, None], out=blk)      # centred: the cumulative sum stays small
+        np.cumsum(blk, axis=1, out=cs[:r, 1:n + 1])
         for i, L in enumerate(lengths):
             m = n // L
             if m < 3:
@@ -423,11 +457,12 @@ def block_pass(x: np.ndarray, starts: np.ndarray, counts: np.ndarray, noise: np.
             if L == 1:
                 s_ = blk
             else:
-                e = cs[:, 0:m * L + 1:L]                           # the m + 1 edges of the sums
-                s_ = np.subtract(e[:, 1:], e[:, :-1], out=d1[:, :m])
-            d = np.subtract(s_[:, 1:], s_[:, :-1], out=d2[:, :m - 1])     # S_j+1 - S_j
-            ms[i] += np.einsum("ij,ij->i", d, d, out=part)
-            cnt[i] += m - 1
+                e = cs[:r, 0:m * L + 1:L]                        # the m + 1 edges of the sums
+                s_ = np.subtract(e[:, 1:], e[:, :-1], out=d1[:r, :m])
+            d = np.subtract(s_[:, 1:], s_[:, :-1], out=d2[:r, :m - 1])     # S_j+1 - S_j
+            np.einsum("ij,ij->i", d, d, out=part[:r])
+            ms[i] += part[:r].reshape(len(grp), k).sum(axis=0)
+            cnt[i] += (m - 1) * len(grp)
     return sums, (ms, cnt)
 
 
