@@ -25,6 +25,7 @@ import contextlib
 import io
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -34,14 +35,31 @@ from pathlib import Path
 
 import numpy as np
 
-from _timing import best_of, fresh
+from _timing import fresh
 
 TARGET = 3.0        # s, issue 13
 TARGET_GM = 15.0    # s, issue 9
 
-#: what the fit command imports, for the import-floor reference
-_IMPORTS = ("import rins_cal.cli, rins_cal.cli.fit, rins_cal.dataset, rins_cal.fit, rins_cal.fit.select, "
-            "rins_cal.fit.consistency, scipy.sparse.linalg, threadpoolctl, jsonschema")
+#: a fresh process that runs the fit command and lists the modules it has loaded
+_LIST_MODULES = """
+import runpy, sys
+out = sys.argv[-1]
+sys.argv = ["rins_cal.cli", *sys.argv[1:-1]]
+try:
+    runpy.run_module("rins_cal.cli", run_name="__main__")
+except SystemExit:
+    pass
+open(out, "w").write("\\n".join(sorted(m for m in sys.modules if not m.endswith("__main__"))))
+"""
+#: the import floor: a fresh process importing those modules and nothing else
+_IMPORT_ALL = """
+import importlib, sys
+for m in open(sys.argv[1]).read().split():
+    try:
+        importlib.import_module(m)
+    except Exception:
+        pass
+"""
 #: the read floor: memory-map the members the fit reads and CRC them (a fresh process)
 _READ_FLOOR = """
 import mmap, sys, zlib, zipfile
@@ -94,13 +112,21 @@ def _naive_graph_seconds(data, n_samples: int) -> float:
     return time.perf_counter() - t
 
 
-def _python(code: list[str], env, repeat: int) -> float:
-    """Best wall time of ``python *code`` as a fresh process."""
-    def run():
-        r = subprocess.run([sys.executable, *code], env=env, capture_output=True, text=True)
-        if r.returncode != 0:
-            raise SystemExit(f"reference {' '.join(code)[:60]} failed:\n{r.stderr}")
-    return best_of(run, repeat).wall
+def _python(code: list[str], env) -> tuple[float, float]:
+    """Wall and CPU time (user + system of the child) of ``python *code`` as a fresh process:
+    on a shared machine the wall time waits for the other users, the CPU time much less."""
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, *code], env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode not in (0, 3):
+        raise SystemExit(f"{' '.join(code)[:80]} failed (exit {r.returncode}):\n{r.stderr}")
+    return wall, (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+
+
+def _cli(args: list[str], env) -> tuple[float, float]:
+    return _python(["-m", "rins_cal.cli", *args], env)
 
 
 def _stages(path: Path) -> list[tuple[str, float]]:
@@ -109,7 +135,7 @@ def _stages(path: Path) -> list[tuple[str, float]]:
 
     from rins_cal.dataset import read_dataset
     from rins_cal.fit.estimate import FitOptions, fit_stats, segmentation
-    from rins_cal.fit.sanity import check_data
+    from rins_cal.fit.sanity import check_data, check_scale
     from rins_cal.fit.stats import reduce_dataset
 
     out = []
@@ -122,10 +148,11 @@ def _stages(path: Path) -> list[tuple[str, float]]:
 
     data = stage("read_dataset (memory-mapped, CRC and NaN checked)",
                  lambda: read_dataset(path, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True))
-    with threadpool_limits(limits=1, user_api="blas"):
-        stage("check_data (units, NaN, constant)", lambda: check_data(data))
-        stage("segmentation (turns found and matched)", lambda: segmentation(data))
+    with threadpool_limits(limits=1, user_api="blas"):          # as rins_cal.fit.fit does
+        stage("check_data (NaN, constant; the read verified)", lambda: check_data(data, scale=False))
         st = stage("reduce_dataset (block sums, noise, turn paths)", lambda: reduce_dataset(data))
+        stage("check_scale (units, from the block sums)", lambda: check_scale(st))
+        stage("segmentation (turns found and matched)", lambda: segmentation(data))
         stage("fit_stats (bias-model choice, GTSAM, consistency)", lambda: fit_stats(st, options=FitOptions()))
     return out
 
@@ -163,17 +190,28 @@ def main(argv=None) -> int:
         out_gm = tmp / "cal-gm.json"
         gm_opts = ["--bias-model", "gm", "--gyro-instability", "0.002 deg/h", "--accel-instability", "3 ug"]
         fresh(["--help"], env)                        # writes the bytecode of what follows
+        mods = tmp / "modules.txt"
+        subprocess.run([sys.executable, "-c", _LIST_MODULES, "fit", str(ds), "-o", str(out), "--force", str(mods)],
+                       env=env, capture_output=True, check=True)
+        loaded = mods.read_text().split()
+        heavy = sorted({m.split(".")[0] for m in loaded} & {"numpy", "gtsam", "scipy", "numba", "jsonschema",
+                                                           "pandas", "dask", "distributed", "threadpoolctl"})
         # the command as a user runs it, and its references, interleaved round by round
         t_cmd, t_gm, t_py, t_imp, t_floor = [], [], [], [], []
         for _ in range(max(1, args.repeat)):
-            t_py.append(_python(["-c", "pass"], env, 1))
-            t_imp.append(_python(["-c", _IMPORTS], env, 1))
-            t_floor.append(_python(["-c", _READ_FLOOR, str(ds)], env, 1))
-            t_cmd.append(fresh(["fit", str(ds), "-o", str(out), "--force"], env))
-            t_gm.append(fresh(["fit", str(ds), "-o", str(out_gm), "--force", *gm_opts], env, check=False))
+            t_py.append(_python(["-c", "pass"], env))
+            t_imp.append(_python(["-c", _IMPORT_ALL, str(mods)], env))
+            t_floor.append(_python(["-c", _READ_FLOOR, str(ds)], env))
+            t_cmd.append(_cli(["fit", str(ds), "-o", str(out), "--force"], env))
+            t_gm.append(_cli(["fit", str(ds), "-o", str(out_gm), "--force", *gm_opts], env))
         load1 = os.getloadavg()
-        best, med = min(t_cmd), float(np.median(t_cmd))
-        floor = min(t_imp) + min(t_floor) - min(t_py)
+        wall = [w for w, _ in t_cmd]
+        best, med, cpu = min(wall), float(np.median(wall)), min(c for _, c in t_cmd)
+
+        def low(ts, i):
+            return min(t[i] for t in ts)
+        floor = low(t_imp, 0) + low(t_floor, 0) - low(t_py, 0)
+        floor_cpu = low(t_imp, 1) + low(t_floor, 1) - low(t_py, 1)
         doc = json.loads(out.read_text())
         data = read_dataset(ds, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
         with contextlib.redirect_stdout(io.StringIO()):
@@ -190,20 +228,22 @@ def main(argv=None) -> int:
         t_npload = time.perf_counter() - t
         n_small = int(120 * data.rate_hz)
         t_naive = _naive_graph_seconds(data, n_small) * data.n / n_small
-        ok, ok_gm = best < TARGET, min(t_gm) < TARGET_GM
+        ok, ok_gm = best < TARGET, low(t_gm, 0) < TARGET_GM
         print(f"\nrins-cal fit on {data.n} samples ({data.n / data.rate_hz / 3600:.2f} h at {data.rate_hz:g} Hz), "
               f"procedure {proc.name}; {len(t_cmd)} rounds, load average {load0[0]:.2f} before, {load1[0]:.2f} after")
-        print(f"  fresh command, best of {len(t_cmd)} (median):       {best:6.2f} s ({med:.2f})   target < {TARGET:g} s: "
-              f"{'met' if ok else 'NOT met'}")
-        print(f"  fresh command, --bias-model gm, best of {len(t_gm)}:     {min(t_gm):6.2f} s          target < "
-              f"{TARGET_GM:g} s: {'met' if ok_gm else 'NOT met'}")
-        print("  references in the same run (fresh processes, best of the rounds):")
-        print(f"    bare python start (python -c pass):          {min(t_py):6.2f} s")
-        print(f"    python importing what fit imports:           {min(t_imp):6.2f} s   (numpy, GTSAM, scipy.linalg and "
-              f".sparse, jsonschema, rins_cal)")
-        print(f"    read floor: mmap + CRC-32 of the members:    {min(t_floor):6.2f} s   (python start included)")
-        print(f"    floor of the command (imports + read floor): {floor:6.2f} s   -> the fit's own work: "
-              f"{best - floor:.2f} s of {best:.2f}")
+        print(f"  fresh command, best of {len(t_cmd)} (median):       {best:6.2f} s ({med:.2f}), CPU {cpu:.2f} s   "
+              f"target < {TARGET:g} s: {'met' if ok else 'NOT met'}"
+              + ("" if ok or cpu >= TARGET else " (the CPU time is below it: the wall time waited for other users)"))
+        print(f"  fresh command, --bias-model gm, best of {len(t_gm)}:     {low(t_gm, 0):6.2f} s, CPU {low(t_gm, 1):.2f} s   "
+              f"target < {TARGET_GM:g} s: {'met' if ok_gm else 'NOT met'}")
+        print("  references in the same run (fresh processes, best of the rounds; wall, CPU):")
+        print(f"    bare python start (python -c pass):          {low(t_py, 0):6.2f} s, {low(t_py, 1):.2f} s")
+        print(f"    python importing what fit imports:           {low(t_imp, 0):6.2f} s, {low(t_imp, 1):.2f} s   "
+              f"({len(loaded)} modules: {', '.join(heavy)}, rins_cal and the standard library)")
+        print(f"    read floor: mmap + CRC-32 of the members:    {low(t_floor, 0):6.2f} s, {low(t_floor, 1):.2f} s   "
+              f"(python start included)")
+        print(f"    floor of the command (imports + read floor): {floor:6.2f} s, {floor_cpu:.2f} s   -> the fit's own "
+              f"work: {best - floor:.2f} s of {best:.2f} (CPU {cpu - floor_cpu:.2f} of {cpu:.2f})")
         print(f"  in-process command (warm imports):             {t_cli:6.2f} s; its stages:")
         for name, s in stages:
             print(f"    {name:<52} {s:6.3f} s")

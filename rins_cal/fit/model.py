@@ -239,30 +239,33 @@ def thermal_integrals(model: CalModel, tau: float):
     dlam0 = np.empty((m, 3, 3))
     lam = model.F0[0] + model.F1[0]            # settled: Lambda(0) = mat_sb(0)
     dlam = np.zeros((3, 3))
-    P = np.empty((m, 3, 3))
-    Q = np.empty((m, 3, 3))
-    dP = np.empty((m, 3, 3))
-    dQ = np.empty((m, 3, 3))
+    # the per-segment terms at once (the same operations, element by element, as one segment at a
+    # time); the scalar functions by math, as before; only the recursion of Lambda is a loop
+    r = np.asarray(model.rate[:m], dtype=float)
+    rho = r * tau
+    den = 1.0 + rho * rho
+    F0, F1, F2 = model.F0[:m], model.F1[:m], model.F2[:m]
+    r3, rho3, den3 = r[:, None, None], rho[:, None, None], den[:, None, None]
+    P = (F1 - rho3 * F2) / den3
+    Q = (F2 + rho3 * F1) / den3
+    # d/dT: rho' = r
+    dP = (-r3 * F2 * den3 - (F1 - rho3 * F2) * 2.0 * rho3 * r3) / den3 ** 2
+    dQ = (r3 * F1 * den3 - (F2 + rho3 * F1) * 2.0 * rho3 * r3) / den3 ** 2
+    dur = [float(d) for d in segs.duration[:m]]
+    rates = r.tolist()
+    tau2 = tau ** 2
     for i in range(m):
-        r = model.rate[i]
-        rho = r * tau
-        den = 1.0 + rho * rho
-        F0, F1, F2 = model.F0[i], model.F1[i], model.F2[i]
-        Pi = (F1 - rho * F2) / den
-        Qi = (F2 + rho * F1) / den
-        # d/dT: rho' = r
-        dPi = (-r * F2 * den - (F1 - rho * F2) * 2.0 * rho * r) / den ** 2
-        dQi = (r * F1 * den - (F2 + rho * F1) * 2.0 * rho * r) / den ** 2
-        P[i], Q[i], dP[i], dQ[i] = Pi, Qi, dPi, dQi
         lam0[i] = lam
         dlam0[i] = dlam
-        d = segs.duration[i]
+        d = dur[i]
         e = math.exp(-d / tau)
-        th = r * d
-        D = lam - F0 - Pi
+        th = rates[i] * d
+        c, sn = math.cos(th), math.sin(th)
+        Pi, Qi, dPi = P[i], Q[i], dP[i]
+        D = lam - F0[i] - Pi
         dD = dlam - dPi
-        lam = F0 + Pi * math.cos(th) + Qi * math.sin(th) + D * e
-        dlam = dPi * math.cos(th) + dQi * math.sin(th) + dD * e + D * (e * d / tau ** 2)
+        lam = F0[i] + Pi * c + Qi * sn + D * e
+        dlam = dPi * c + dQ[i] * sn + dD * e + D * (e * d / tau2)
     s = model.p_seg
     ta, tb = model.p_ta, model.p_tb
     ea = np.exp(-ta / tau)[:, None, None]
@@ -276,9 +279,9 @@ def thermal_integrals(model: CalModel, tau: float):
     dinteg = (dP[s] * C + dQ[s] * S + dD * (tau * (ea - eb))
               + D * ((ea - eb) + (ea * ta[:, None, None] - eb * tb[:, None, None]) / tau))
     nb = model.n_blocks
-    out = np.zeros((nb, 3, 3))
-    dout = np.zeros((nb, 3, 3))
     w = model.p_w[:, None, None]
-    np.add.at(out, model.p_block, w * integ)
-    np.add.at(dout, model.p_block, w * dinteg * tau)        # d/d log T = T d/dT
+    # per block, the pieces summed in order (as np.add.at would, at a fraction of its cost)
+    bins = (model.p_block[:, None] * 9 + np.arange(9)[None, :]).ravel()
+    out = np.bincount(bins, weights=(w * integ).ravel(), minlength=9 * nb).reshape(nb, 3, 3)
+    dout = np.bincount(bins, weights=(w * dinteg * tau).ravel(), minlength=9 * nb).reshape(nb, 3, 3)   # d/d log T
     return out, dout

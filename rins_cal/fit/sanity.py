@@ -45,9 +45,20 @@ def check_meta(meta: dict, source=None) -> None:
                                  key=f"meta.segments.{k}[{i}]", fix="repair the segment table")
 
 
-#: leading samples looked at before a whole-record pass (a record that is not all zero or constant
-#: almost always shows it there)
+#: samples looked at first by :func:`_any_chunk`, growing fourfold from chunk to chunk
 _HEAD = 4096
+
+
+def _any_chunk(a, test) -> bool:
+    """Whether ``test`` holds for some chunk of ``a``, looked at from the start in growing
+    chunks and stopping at the first that passes (a record that is not all zero or not
+    constant shows it within its first stop: noise-free increments are constant there)."""
+    c0, size = 0, _HEAD
+    while c0 < len(a):
+        if test(a[c0:c0 + size]):
+            return True
+        c0, size = c0 + size, size * 4
+    return False
 
 
 def check_data(data, source=None, *, scale: bool = True) -> None:
@@ -56,7 +67,7 @@ def check_data(data, source=None, *, scale: bool = True) -> None:
     Each check looks at the whole record only where a cheap test cannot decide: the sum
     (one pass, no temporary) is finite for finite data (a member that
     :func:`rins_cal.dataset.read_dataset` has verified is not looked at again); a record
-    that is not all zero or not constant almost always shows it in its first samples.
+    that is not all zero or not constant shows it early, and the scan stops there.
     ``scale=False``: the scale is left to :func:`check_scale` on the block sums (the fit)."""
     check_meta(data.meta, source)
     for name in ("dtheta", "dv", "q_ns", "t_stamp", "encoder"):
@@ -74,11 +85,11 @@ def check_data(data, source=None, *, scale: bool = True) -> None:
                              source=source, key=name, fix="repair or cut the log; the fit does not guess lost samples")
     for name in ("dtheta", "dv"):
         a = getattr(data, name)
-        head = a[:_HEAD]
-        if not np.any(head) and not np.any(a):
+        if not _any_chunk(a, lambda c: np.any(c)):
             raise InputError(f"{name} is all zero", source=source, key=name,
                              fix="the log holds no sensor data: check the column mapping of the import")
-        if np.all(head == a[0]) and np.all(a == a[0]):
+        first = a[0].copy()
+        if not _any_chunk(a, lambda c: np.any(c != first)):
             raise InputError(f"{name} is the same in every sample", source=source, key=name,
                              fix="a sensor on a turning table cannot give constant increments: check the log")
     seg = data.meta.get("segments") or {}
