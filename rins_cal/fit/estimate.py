@@ -521,12 +521,13 @@ def fit(data, model: str = "default", *, prior: ErrorTable | None = None, option
 
 
 def _fit(data, model, prior, options, source) -> FitResult:
-    from .sanity import check_data
+    from .sanity import check_data, check_scale
     options = options or FitOptions()
-    check_data(data, source)
-    rows = segmentation(data, source)
+    check_data(data, source, scale=False)
     wob = (options.base_wobble, options.wobble_correlation or 600.0) if options.base_wobble else None
     stats = reduce_dataset(data, block_time=options.block_time, source=source, wobble=wob)
+    check_scale(stats, source)              # the units, from the block sums: before the turns are matched
+    rows = segmentation(data, source)
     res = fit_stats(stats, model, prior=prior, options=options, source=source)
     res.segmentation = rows
     return res
@@ -546,8 +547,9 @@ def segmentation(data, source=None) -> list:
         raise InputError(f"the dataset's procedure cannot be read ({exc})", source=source, key="meta.procedure",
                          fix="write the procedure as rins-cal does (see docs/file-formats.md)") from None
     enc = getattr(data, "encoder", None)
-    return match_procedure(detect_turns(data.dtheta, data.dt, t_end=data.time, encoder=enc), procedure,
-                           segments=data.meta.get("segments"), source=source)
+    # the time stamps where the log has them; else detect_turns' nominal (k + 1) dt at the few samples it needs
+    return match_procedure(detect_turns(data.dtheta, data.dt, t_end=getattr(data, "t_stamp", None), encoder=enc),
+                           procedure, segments=data.meta.get("segments"), source=source)
 
 
 def fit_stats(stats: BlockStats, model: str = "default", *, prior: ErrorTable | None = None,

@@ -14,7 +14,7 @@ import numpy as np
 from .. import earth
 from ..config import InputError
 
-__all__ = ["check_data", "check_meta"]
+__all__ = ["check_data", "check_meta", "check_scale"]
 
 _RATIOS = ((180.0 / math.pi, "degrees instead of radians"), (math.pi / 180.0, "radians read as degrees"),
            (1.0 / 9.80665, "units of g instead of m/s"), (9.80665, "m/s read as g"))
@@ -45,14 +45,38 @@ def check_meta(meta: dict, source=None) -> None:
                                  key=f"meta.segments.{k}[{i}]", fix="repair the segment table")
 
 
-def check_data(data, source=None) -> None:
-    """NaN/inf, constant or all-zero data, and the scale of the increments."""
+#: samples looked at first by :func:`_any_chunk`, growing fourfold from chunk to chunk
+_HEAD = 4096
+
+
+def _any_chunk(a, test) -> bool:
+    """Whether ``test`` holds for some chunk of ``a``, looked at from the start in growing
+    chunks and stopping at the first that passes (a record that is not all zero or not
+    constant shows it within its first stop: noise-free increments are constant there)."""
+    c0, size = 0, _HEAD
+    while c0 < len(a):
+        if test(a[c0:c0 + size]):
+            return True
+        c0, size = c0 + size, size * 4
+    return False
+
+
+def check_data(data, source=None, *, scale: bool = True) -> None:
+    """NaN/inf, constant or all-zero data, and (``scale``) the scale of the increments.
+
+    Each check looks at the whole record only where a cheap test cannot decide: the sum
+    (one pass, no temporary) is finite for finite data (a member that
+    :func:`rins_cal.dataset.read_dataset` has verified is not looked at again); a record
+    that is not all zero or not constant shows it early, and the scan stops there.
+    ``scale=False``: the scale is left to :func:`check_scale` on the block sums (the fit)."""
     check_meta(data.meta, source)
     for name in ("dtheta", "dv", "q_ns", "t_stamp", "encoder"):
         a = getattr(data, name, None)
-        if a is None:
+        if a is None or getattr(a, "_rins_verified", False):
             continue
         a = np.asarray(a)
+        if a.dtype.kind == "f" and math.isfinite(float(np.add.reduce(a, axis=None))):
+            continue
         a = a.reshape(len(a), -1)
         bad = ~np.isfinite(a)
         if bad.any():
@@ -61,33 +85,56 @@ def check_data(data, source=None) -> None:
                              source=source, key=name, fix="repair or cut the log; the fit does not guess lost samples")
     for name in ("dtheta", "dv"):
         a = getattr(data, name)
-        if not np.any(a):
+        if not _any_chunk(a, lambda c: np.any(c)):
             raise InputError(f"{name} is all zero", source=source, key=name,
                              fix="the log holds no sensor data: check the column mapping of the import")
-        if np.all(a == a[0]):
+        first = a[0].copy()
+        if not _any_chunk(a, lambda c: np.any(c != first)):
             raise InputError(f"{name} is the same in every sample", source=source, key=name,
                              fix="a sensor on a turning table cannot give constant increments: check the log")
     seg = data.meta.get("segments") or {}
     kind = np.asarray(seg.get("kind", []))
-    if kind.size == 0:
+    if kind.size == 0 or not scale:
         return
     t0 = np.asarray(seg["t0"], dtype=float)
     dur = np.asarray(seg["duration"], dtype=float)
     dt = data.dt
-    site = data.meta["site"]
-    w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
-    g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
     rates, forces = [], []
-    t_end = np.asarray(data.time, dtype=float)          # time stamps where the log has them
+    find = _time_search(data)                           # on the time stamps where the log has them
     for a, d in zip(t0[kind == 0], dur[kind == 0]):
-        k0 = int(np.searchsorted(t_end, a + dt, side="left")) + 1
-        k1 = int(np.searchsorted(t_end, a + d, side="right")) - 1
+        k0 = find(a + dt, "left") + 1
+        k1 = find(a + d, "right") - 1
         if k1 - k0 < 10:
             continue
-        rates.append(np.linalg.norm(data.dtheta[k0:k1].mean(axis=0)) / dt)
-        forces.append(np.linalg.norm(data.dv[k0:k1].mean(axis=0)) / dt)
+        rates.append(np.linalg.norm(_mean(data.dtheta[k0:k1])) / dt)
+        forces.append(np.linalg.norm(_mean(data.dv[k0:k1])) / dt)
+    _check_scale(data.meta, dt, rates, forces, source)
+
+
+def check_scale(stats, source=None) -> None:
+    """The scale check of :func:`check_data` on the block sums of
+    :func:`rins_cal.fit.stats.reduce_dataset` (no pass over the samples): the mean rate and
+    specific force of each stop from the sums of its blocks."""
+    segs = stats.segments
+    rates, forces = [], []
+    pure = stats.pure if stats.pure is not None else np.ones(len(stats.seg), dtype=bool)
+    for i in np.flatnonzero(segs.kind == 0):
+        sel = (stats.seg == i) & pure
+        n = int(np.sum(stats.count[sel]))
+        if n < 10:
+            continue
+        rates.append(np.linalg.norm(stats.sum_dtheta[sel].sum(axis=0) / n) / stats.dt)
+        forces.append(np.linalg.norm(stats.sum_dv[sel].sum(axis=0) / n) / stats.dt)
+    _check_scale(stats.meta, stats.dt, rates, forces, source)
+
+
+def _check_scale(meta, dt, rates, forces, source) -> None:
+    """The median stop rate and specific force against the site's Earth rate and gravity."""
     if not rates:
         return
+    site = meta["site"]
+    w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
+    g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
     for what, meas, ref, tol, unit in (("angular rate", float(np.median(rates)), w_ie, 0.25, "rad/s"),
                                        ("specific force", float(np.median(forces)), g, 0.1, "m/s^2")):
         ratio = meas / ref
@@ -103,3 +150,30 @@ def check_data(data, source=None) -> None:
                          "these cannot be increments in SI units" + (f" (looks like {'; or '.join(guess)})" if guess else ""),
                          source=source, key="dtheta" if what == "angular rate" else "dv",
                          fix="increments in rad and m/s per sample; convert the units in the import mapping")
+
+
+def _mean(x: np.ndarray) -> np.ndarray:
+    """Mean of the rows of ``x`` (m, 3); einsum's sum, several times faster than numpy's
+    row-by-row reduction over a C-ordered block."""
+    return np.einsum("ij->j", x) / len(x)
+
+
+def _time_search(data):
+    """``find(t, side)``: ``np.searchsorted(data.time, t, side)`` without forming the time of
+    every sample where the log has no stamps (``data.time`` is then ``(k + 1) / rate_hz``:
+    the index is computed and checked against the same expression around it)."""
+    stamps = getattr(data, "t_stamp", None)
+    if stamps is not None:
+        t_end = np.asarray(stamps, dtype=float)
+        return lambda t, side: int(np.searchsorted(t_end, t, side=side))
+    n, rate = data.n, float(data.rate_hz)
+
+    def find(t, side):
+        k = min(max(int(math.floor(t * rate)) - 1, 0), n)       # near the answer
+        lo, hi = max(k - 4, 0), min(k + 4, n)
+        near = (np.arange(lo, hi) + 1.0) / rate                  # as ImuData.time forms them
+        j = lo + int(np.searchsorted(near, t, side=side))
+        if (j == lo and lo > 0) or (j == hi and hi < n):         # not bracketed: the general way
+            return int(np.searchsorted(data.time, t, side=side))
+        return j
+    return find

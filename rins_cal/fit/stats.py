@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from ..config import InputError
@@ -123,27 +122,8 @@ class BlockStats:
         return self.sigma_accel / math.sqrt(self.dt)
 
 
-@numba.njit(cache=True)
-def _block_sums(x, starts, counts, sums, ss):
-    """Sum and centred sum of squares of each block of ``x`` (n, 3), two passes per block."""
-    for b in range(starts.shape[0]):
-        k0 = starts[b]
-        n = counts[b]
-        for c in range(3):
-            s = 0.0
-            for k in range(k0, k0 + n):
-                s += x[k, c]
-            sums[b, c] = s
-            mean = s / n
-            q = 0.0
-            for k in range(k0, k0 + n):
-                d = x[k, c] - mean
-                q += d * d
-            ss[b, c] = q
-
-
 def _block_edges(segs: Segments, t_end: np.ndarray, dt: float, block_time: float,
-                 turn_blocks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 turn_blocks: int, t_start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample edges of the blocks, the segment of each block, and whether the block lies
     wholly inside its segment (a sample that straddles a segment boundary is a block of its
     own: the model integrates across the boundary, the noise estimate leaves it out).
@@ -151,7 +131,7 @@ def _block_edges(segs: Segments, t_end: np.ndarray, dt: float, block_time: float
     were dropped)."""
     n = len(t_end)
     eps = 1e-6 * dt
-    t_start = t_end - dt
+    t_start = t_end - dt if t_start is None else t_start
     edges = [0]
     owner: list[int] = []
     pure: list[bool] = []
@@ -192,12 +172,15 @@ def sample_clock(data, source=None) -> tuple[np.ndarray, np.ndarray, dict]:
     stamps is a dropped sample, and the samples sit on the nominal clock
     ``t_k = (k + 1) dt``, so the block lengths and the Earth-rate integration use the sample
     clock, not the jittered stamps (the least-squares interval of the stamps is reported and
-    must agree with the rate to 1e-3). Returns (t_end (n,), index (n,), summary)."""
+    must agree with the rate to 1e-3). Returns (t_end (n,), index (n,) or None where it is
+    ``arange(n)`` (no stamps), summary)."""
     dt = data.dt
     n = data.n
     ts = getattr(data, "t_stamp", None)
-    if ts is None:
-        return (np.arange(n) + 1.0) * dt, np.arange(n, dtype=np.int64), {}
+    if ts is None:           # (k + 1) dt, formed in place: one array, not three; the index is k itself
+        t_end = np.arange(1.0, n + 1.0)
+        np.multiply(t_end, dt, out=t_end)
+        return t_end, None, {}
     ts = np.asarray(ts, dtype=float)
     k = np.round((ts - ts[0]) / dt).astype(np.int64) + int(round(ts[0] / dt - 1.0))
     if np.any(np.diff(k) < 1):
@@ -230,36 +213,35 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     if abs(segs.end - t_end[-1]) > 1.5 * dt:
         raise InputError(f"the segment table covers {segs.end:g} s but the data {t_end[-1]:g} s",
                          source=source, fix="the dataset is inconsistent: regenerate it")
-    edges, owner, pure = _block_edges(segs, t_end, dt, block_time, turn_blocks)
+    t_start = t_end - dt                     # formed once: the block edges and the turn paths search it
+    edges, owner, pure = _block_edges(segs, t_end, dt, block_time, turn_blocks, t_start)
     starts = edges[:-1]
     counts = np.diff(edges)
     times = np.stack([t_end[starts] - dt, t_end[edges[1:] - 1]], axis=1)
     gaps = []
-    for b in np.flatnonzero((k_nom[edges[1:] - 1] - k_nom[starts] + 1) != counts):
+    gapped = [] if k_nom is None else np.flatnonzero((k_nom[edges[1:] - 1] - k_nom[starts] + 1) != counts)
+    for b in gapped:
         kk = k_nom[starts[b]:edges[b + 1]]
         for j in np.flatnonzero(np.diff(kk) > 1):
             for m in range(int(kk[j]) + 1, int(kk[j + 1])):
                 ke = t_end[starts[b] + j] + (m - kk[j]) * dt
                 gaps.append((b, ke - dt, ke))
     gaps = np.array(gaps, dtype=float).reshape(-1, 3)
-    nb = len(starts)
-    sg = np.empty((nb, 3))
-    qg = np.empty((nb, 3))
-    sa = np.empty((nb, 3))
-    qa = np.empty((nb, 3))
-    _block_sums(np.ascontiguousarray(data.dtheta), starts, counts, sg, qg)
-    _block_sums(np.ascontiguousarray(data.dv), starts, counts, sa, qa)
     stop = (segs.kind[owner] == 0) & pure
     dof = int(np.sum(counts[stop] - 1))
     if dof < 10:
         raise InputError("too few samples in the stops to estimate the sensor noise", source=source,
                          fix="record longer stops or a higher sample rate")
     ranges = [(int(a), int(a + c)) for a, c, s in zip(starts, counts, stop) if s]
-    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt, wobble=wobble)
-    var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt)
+    lengths = noise_lengths(dt)
+    # one pass over each triad: the block sums and the moments of the noise analysis together
+    sg, mom_g = block_pass(data.dtheta, starts, counts, stop, lengths)
+    sa, mom_a = block_pass(data.dv, starts, counts, stop, lengths)
+    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt, wobble=wobble, moments=mom_g)
+    var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt, moments=mom_a)
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
-    path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"])
+    path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"], t_start)
     st = BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
                     rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
     st.path_source = sources
@@ -298,7 +280,7 @@ def _path_edges(st, sources, data, ranges):
     return n_edge, extra
 
 
-def _turn_paths(data, segs, t_end, k_nom, quantum):
+def _turn_paths(data, segs, t_end, k_nom, quantum, t_start=None):
     """The turns along their measured paths (:mod:`rins_cal.fit.path`)."""
     from .. import earth
     from .path import PATH_TOLERANCE, turn_paths
@@ -308,7 +290,7 @@ def _turn_paths(data, segs, t_end, k_nom, quantum):
     w_n = earth.earth_rate_n(float(site.get("lat", 0.0)))
     mat_nb = np.array(data.meta.get("base_nominal", np.eye(3)), dtype=float)
     return turn_paths(segs, t_end, data.dt, data.dtheta, mat_nb.T @ w_n, encoder=getattr(data, "encoder", None),
-                      k_nominal=k_nom, tolerance=PATH_TOLERANCE + float(np.max(quantum)))
+                      k_nominal=k_nom, tolerance=PATH_TOLERANCE + float(np.max(quantum)), t_start=t_start)
 
 
 #: sums of this many samples are compared (at most ``MAX_NOISE_SPAN`` seconds long)
@@ -321,16 +303,22 @@ def detect_quantum(x: np.ndarray, max_samples: int = 200_000) -> np.ndarray:
     counts times a scale, as an RLG or a V/F converter delivers them), else 0."""
     out = np.zeros(x.shape[1])
     step = max(1, x.shape[0] // max_samples)
+    sub = np.abs(x[::step]).T.copy()          # the rows looked at, gathered once
     for c in range(x.shape[1]):
-        v = np.abs(x[::step, c])
+        v = sub[c]
         nz = v[v > 0]
         if nz.size < 10:
             continue
         m = float(nz.min())
-        for d in range(1, 257):        # the smallest increment is d quanta
-            q = m / d
-            if _is_lattice(nz[:2000], q) and _is_lattice(nz, q):
-                out[c] = q
+        d = np.arange(1, 257)           # the smallest increment is d quanta
+        q = m / d
+        cand = np.arange(len(q))
+        for head in (nz[:50], nz[:2000]):            # every candidate at once, on the first samples
+            k = head[:, None] / q[None, cand]
+            cand = cand[np.max(np.abs(k - np.round(k)), axis=0) < 1e-6]
+        for j in cand:
+            if _is_lattice(nz, float(q[j])):
+                out[c] = float(q[j])
                 break
     return out
 
@@ -340,7 +328,12 @@ def _is_lattice(v, q) -> bool:
     return bool(np.max(np.abs(k - np.round(k))) < 1e-6)
 
 
-def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | None = None):
+def noise_lengths(dt: float) -> list[int]:
+    """The sum lengths (samples) that the noise analysis compares at sample interval ``dt``."""
+    return [L for L in NOISE_LENGTHS if L * dt <= MAX_NOISE_SPAN] or [1]
+
+
+def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | None = None, moments=None):
     """White noise and quantisation of one sensor triad from sums of ``L`` samples.
 
     Inside the stops the differences of adjacent sums of ``L`` samples,
@@ -355,23 +348,17 @@ def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | N
     half of ``E[D^2]`` (at 100 Hz with a 1 arcsec quantum that is beyond a minute: the
     remainder is a slow sawtooth at short lengths, not a random number); otherwise both are
     fitted by least squares over the lengths. Lengths go to 5 min (factors of 1.5), where a
-    bias instability of hours is still negligible in a difference. Returns (s2 (3,),
-    rms remainder (3,), table).
+    bias instability of hours is still negligible in a difference. ``moments``: the sums of
+    squared differences and their counts for these ranges, where :func:`block_pass` has
+    already formed them (else they are formed here). Returns (s2 (3,), rms remainder (3,),
+    table).
     """
-    lengths = [L for L in NOISE_LENGTHS if L * dt <= MAX_NOISE_SPAN] or [1]
-    ms = np.zeros((len(lengths), 3))
-    cnt = np.zeros(len(lengths))
-    for a, b in ranges:
-        cs = np.zeros((b - a + 1, 3))
-        np.cumsum(x[a:b] - x[a:b].mean(axis=0), axis=0, out=cs[1:])
-        for i, L in enumerate(lengths):
-            m = (b - a) // L
-            if m < 3:
-                continue
-            e = cs[0:m * L + 1:L]
-            d = np.diff(e, n=2, axis=0)
-            ms[i] += np.sum(d * d, axis=0)
-            cnt[i] += m - 1
+    lengths = noise_lengths(dt)
+    if moments is None:
+        starts = np.array([a for a, _ in ranges], dtype=np.int64)
+        counts = np.array([b - a for a, b in ranges], dtype=np.int64)
+        _, moments = block_pass(x, starts, counts, np.ones(len(ranges), dtype=bool), lengths)
+    ms, cnt = moments
     ok = cnt > 0
     if not np.any(ok):
         raise InputError("the stops are too short to estimate the sensor noise", fix="record longer stops")
@@ -405,6 +392,78 @@ def noise_from_block_lengths(x: np.ndarray, ranges, dt: float, wobble: tuple | N
     table = {"lengths": Ls.astype(int).tolist(), "mean_square_difference": msd.tolist(), "count": n_ok.tolist(),
              "quantum": quantum.tolist(), "model": "E[(S_j+1 - S_j)^2] = 2 L s2 + 6 rq2"}
     return s2, np.sqrt(rq2), table
+
+
+#: blocks of equal length that :func:`block_pass` treats together (numpy's per-call cost shared)
+_GROUP = 8
+
+
+def block_pass(x: np.ndarray, starts: np.ndarray, counts: np.ndarray, noise: np.ndarray,
+               lengths) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """One pass over a triad ``x`` (n, 3): the sum of each block (B, 3) and, over the blocks
+    where ``noise`` is set, the sums of ``(S_j+1 - S_j)^2`` of the block's centred data for
+    sums ``S_j`` of ``L`` consecutive samples (``(len(lengths), 3)``), with their counts: the
+    moments of :func:`noise_from_block_lengths`.
+
+    Blocks of equal length (the stops' blocks mostly are) go in groups of ``_GROUP``: each
+    is copied once, axis by axis, into a row of a contiguous buffer allocated once (a fresh
+    process pays for every new page it touches; the group stays in the cache) and summed
+    there pairwise (numpy's sum along a contiguous axis). The sums ``S_j`` are differences
+    of the block's centred cumulative sum taken at every ``L``-th sample (``L = 1``: the
+    samples themselves). No numba: its start-up would cost a fresh ``rins-cal fit`` more
+    than the whole reduction."""
+    k = x.shape[1]
+    sums = np.empty((len(starts), k))
+    ms = np.zeros((len(lengths), k))
+    cnt = np.zeros(len(lengths))
+    if len(starts) == 0:
+        return sums, (ms, cnt)
+    starts = np.asarray(starts, dtype=np.int64)
+    counts = np.asarray(counts, dtype=np.int64)
+    noise = np.asarray(noise, dtype=bool)
+    for b in np.flatnonzero(~noise):                      # turn and boundary blocks: sums only
+        sums[b] = np.add.reduce(np.ascontiguousarray(x[starts[b]:starts[b] + counts[b]].T), axis=1)
+    idx = np.flatnonzero(noise)
+    if idx.size == 0:
+        return sums, (ms, cnt)
+    width = int(np.max(counts[idx]))
+    rows = _GROUP * k
+    col = np.empty((rows, width))
+    cs = np.zeros((rows, width + 1))
+    d1 = np.empty((rows, width))
+    d2 = np.empty((rows, width))
+    part = np.empty(rows)
+    order = idx[np.argsort(counts[idx], kind="stable")]
+    groups = []
+    for b in order.tolist():
+        if groups and counts[groups[-1][0]] == counts[b] and len(groups[-1]) < _GROUP:
+            groups[-1].append(b)
+        else:
+            groups.append([b])
+    for grp in groups:
+        n = int(counts[grp[0]])
+        r = len(grp) * k
+        blk = col[:r, :n]
+        for g, b in enumerate(grp):
+            np.copyto(blk[g * k:(g + 1) * k], x[starts[b]:starts[b] + n].T)
+        tot = np.add.reduce(blk, axis=1)
+        sums[grp] = tot.reshape(len(grp), k)
+        np.subtract(blk, (tot / n)[:, None], out=blk)      # centred: the cumulative sum stays small
+        np.cumsum(blk, axis=1, out=cs[:r, 1:n + 1])
+        for i, L in enumerate(lengths):
+            m = n // L
+            if m < 3:
+                continue
+            if L == 1:
+                s_ = blk
+            else:
+                e = cs[:r, 0:m * L + 1:L]                        # the m + 1 edges of the sums
+                s_ = np.subtract(e[:, 1:], e[:, :-1], out=d1[:r, :m])
+            d = np.subtract(s_[:, 1:], s_[:, :-1], out=d2[:r, :m - 1])     # S_j+1 - S_j
+            np.einsum("ij,ij->i", d, d, out=part[:r])
+            ms[i] += part[:r].reshape(len(grp), k).sum(axis=0)
+            cnt[i] += (m - 1) * len(grp)
+    return sums, (ms, cnt)
 
 
 def _nnls2(A, y):
