@@ -11,9 +11,12 @@ a sample), the floor under any simulator that uses numpy's generator.
 The realistic instrument (SPEC "Realistic instrument") is timed beside it: (a) every new
 sensor error on the paper's constant-rate table (Gauss-Markov bias instability and rate
 random walk on both triads, quantisation of both, accelerometer white noise) plus the
-encoder channel, time-stamp jitter and dropped samples: the closed-form path with 18
-normal draws a sample instead of 6; (b) the same on a real table: trapezoidal jerk-limited
-turns, a non-orthogonal inner axis and a wobbling, drifting base, which take the
+encoder channel, time-stamp jitter and dropped samples: the closed-form path; the processes
+are realised in the innovations form (rins_cal.processes: the outputs' exact law, one normal
+a sample and axis, the white noise's own), so the sensors take 6 normal draws a sample, not
+18, plus 2 for the encoder and a uniform for the jitter; (a') the same with the dithered gyro
+quantiser (3 uniforms a sample more); (b) the same on a real table: trapezoidal
+jerk-limited turns, a non-orthogonal inner axis and a wobbling, drifting base, which take the
 quadrature path (rins_cal.kinematics).
 
 The moving base (SPEC "moored base"): the moored preset ``moored-5deg-8s`` (5 deg roll at
@@ -26,9 +29,14 @@ before), timed on the first tenth of the run and scaled.
 
 Floors measured in the same run: the normal draws alone, with the simulator's own draws
 (numba's scalar ``standard_normal``, bit-identical to numpy's): 6 a sample (both white
-noises) and 18 (white noise, Gauss-Markov and random walk on both triads, the "every new
-error" case). The simulator runs the main kernel and the side streams on two threads
-(``threads=2``); the data do not depend on it.
+noises) and 18 (what white noise, Gauss-Markov and random walk on both triads took when each
+process state was drawn: the floor of the former "every new error" path). The simulator
+pipelines its work on two threads (``threads=2``): the main thread computes the ideal
+increments of a step of 32768 samples while the second finishes the step before (noise,
+processes, quantisers, encoder, time stamps, lost rows); the data do not depend on it.
+
+``--against REV`` times the simulator of a git revision and compares the outputs of the plain
+case and of case (a) over the first 2 h, saying whether they are bit-identical.
 """
 from __future__ import annotations
 
@@ -45,6 +53,13 @@ from rins_cal.sensors import run_rng
 from rins_cal.simulate import NOISE_STREAM, simulate
 from rins_cal.timing import Timing
 from rins_cal.turntable import Turntable, TurntableBase
+
+
+def case_a(preset, errors):
+    """Case (a): the realistic errors on top of ``errors`` and the simulate keywords (encoder,
+    jitter, dropped samples) on the paper's constant-rate table."""
+    tt = Turntable(encoder=True, encoder_resolution=0.36 * units.ARCSEC, encoder_noise=0.2 * units.ARCSEC)
+    return realistic(errors), dict(turntable=tt, timing=Timing(jitter=0.2e-3, drop_rate=1e-5))
 
 
 def realistic(errors):
@@ -75,7 +90,16 @@ for _ in range(repeat):
     d = simulate(preset, errors, duration=duration, field_n=field)
     wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
 d = simulate(preset, errors, duration=min(duration, 7200.0), field_n=field)
-np.savez(out, dtheta=d.dtheta, dv=d.dv, q_ns=d.q_ns, label=d.label, turn=d.turn)
+arrays = dict(dtheta=d.dtheta, dv=d.dv, q_ns=d.q_ns, label=d.label, turn=d.turn)
+try:                                   # case (a), where the revision has the realistic instrument
+    sys.path.insert(0, sys.argv[4])
+    from bench_simulate import case_a
+    e_real, kw = case_a(preset, errors)
+    d = simulate(preset, e_real, duration=min(duration, 7200.0), field_n=field, **kw)
+    arrays.update({"a_" + k: getattr(d, k) for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder")})
+except Exception as exc:               # an older simulator without these options
+    print("case (a) not compared:", exc, file=sys.stderr)
+np.savez(out, **arrays)
 print(wall, cpu)
 """
 
@@ -98,7 +122,8 @@ def at_revision(rev: str, duration: float, repeat: int, tmp):
     env = dict(os.environ, PYTHONPATH=str(src))
     # cwd=tmp: with -c the current folder comes first on sys.path, and it must not be this checkout
     r = subprocess.run([sys.executable, "-c", _AT_REVISION + "\nprint(__import__('rins_cal').__file__)",
-                        str(duration), str(repeat), str(out)], env=env, cwd=str(tmp), capture_output=True, text=True)
+                        str(duration), str(repeat), str(out), str(Path(__file__).resolve().parent)],
+                       env=env, cwd=str(tmp), capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"the simulator at {rev} failed: {r.stderr[-2000:]}")
     *_, wall, cpu, used = r.stdout.split()
@@ -142,20 +167,23 @@ def main(argv=None):
             rng.standard_normal((m, 3))
             rng.standard_normal((m, 3))
 
-    e_real = realistic(cases[1][1])
+    e_real, kw_a = case_a(preset, cases[1][1])
+    e_dith = e_real.__class__(**{**e_real.__dict__, "gyro_quantiser": "dithered"})
     encoder = dict(encoder=True, encoder_resolution=0.36 * units.ARCSEC, encoder_noise=0.2 * units.ARCSEC)
-    timing = Timing(jitter=0.2e-3, drop_rate=1e-5)
+    timing = kw_a["timing"]
     base = TurntableBase(mat_nb0=preset.mat_nb, drift=[0.5 * units.ARCSEC_PER_H, -0.3 * units.ARCSEC_PER_H, 0.0],
                          amp=[1 * units.ARCSEC, 0.7 * units.ARCSEC, 0.2 * units.ARCSEC], freq=[0.2, 0.35, 0.5])
     real_cases = [
-        ("(a) every new sensor error, encoder, jitter, drops; constant-rate table", Turntable(**encoder), None),
-        ("(b) ... plus ramped jerk-limited turns, non-orthogonality, base wobble and drift",
-         Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC, **encoder), base),
+        ("(a) every new sensor error, encoder, jitter, drops; constant-rate table", kw_a["turntable"], None, e_real),
+        ("(a') ... with the dithered gyro quantiser", kw_a["turntable"], None, e_dith),
+        ("(b) ... (a) plus ramped jerk-limited turns, non-orthogonality, base wobble and drift",
+         Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC, **encoder), base,
+         e_real),
     ]
-    for label, tt, bs in real_cases:
+    for label, tt, bs, e_case in real_cases:
         kw = dict(duration=duration, field_n=field, turntable=tt, base=bs, timing=timing)
-        simulate(preset, e_real, **{**kw, "duration": 60.0})
-        _t = best_of(lambda: simulate(preset, e_real, **kw), args.repeat)
+        simulate(preset, e_case, **{**kw, "duration": 60.0})
+        _t = best_of(lambda: simulate(preset, e_case, **kw), args.repeat)
         wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
@@ -212,25 +240,38 @@ def main(argv=None):
             wall_old, cpu_old, out = at_revision(args.against, duration, args.repeat, tmp)
             errors = cases[1][1]
             a = simulate(preset, errors, duration=min(duration, 7200.0), field_n=field)
+            a_real = simulate(preset, e_real, duration=min(duration, 7200.0), field_n=field, **kw_a)
+
+            def compare(x, b, prefix, keys):
+                same = {k: (getattr(x, k).shape == b[prefix + k].shape and getattr(x, k).tobytes()
+                            == b[prefix + k].tobytes()) for k in keys}
+                dmax = max(float(np.abs(x.dtheta - b[prefix + "dtheta"]).max()),
+                           float(np.abs(x.dv - b[prefix + "dv"]).max())) \
+                    if x.dtheta.shape == b[prefix + "dtheta"].shape else float("nan")
+                return same, dmax
+
             with np.load(out) as b:
-                diff = {k: (getattr(a, k).shape == b[k].shape and getattr(a, k).tobytes() == b[k].tobytes())
-                        for k in ("dtheta", "dv", "q_ns", "label", "turn")}
-                dmax = max(float(np.abs(a.dtheta - b["dtheta"]).max()), float(np.abs(a.dv - b["dv"]).max())) \
-                    if a.dtheta.shape == b["dtheta"].shape else float("nan")
+                diff, dmax = compare(a, b, "", ("dtheta", "dv", "q_ns", "label", "turn"))
+                diff_a = compare(a_real, b, "a_", ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder")) \
+                    if "a_dtheta" in b.files else None
         print(f"| simulate at {args.against} (its own package, fresh process), {cases[1][0]} | "
               f"{n / wall_old / 1e6:.2f} M | {n / cpu_old / 1e6:.2f} M | {wall_old:.3f} s |")
-        same = all(diff.values())
+        def verdict(d, m):
+            return ("bit-identical" if all(d.values()) else
+                    f"DIFFER (members {', '.join(k for k, v in d.items() if not v)}; max |difference| of the "
+                    f"increments {m:.3g})")
+
         print(f"speed-up against {args.against}: {wall_old / rows[cases[1][0]][0]:.2f}x (wall), "
-              f"{cpu_old / rows[cases[1][0]][1]:.2f}x (CPU); outputs over the first 2 h "
-              + ("bit-identical" if same else f"DIFFER (members {', '.join(k for k, v in diff.items() if not v)}; "
-                                               f"max |difference| of the increments {dmax:.3g})"))
+              f"{cpu_old / rows[cases[1][0]][1]:.2f}x (CPU); outputs over the first 2 h: plain case "
+              + verdict(diff, dmax) + "; case (a) "
+              + (verdict(*diff_a) if diff_a is not None else "not compared (the revision cannot simulate it)"))
     t_tl = best_of(lambda: preset.scheme.timeline(100 * units.HOUR), 3).wall
     line = f"scheme timeline for 100 h ({len(preset.scheme.timeline(100 * units.HOUR))} segments): {t_tl:.3f} s"
     print(line)
     last = rows[cases[1][0]][0]
     print(f"with both white noises simulate costs {last / wall_ref:.2f}x drawing its noise; 100 h at 100 Hz "
           f"would take {36e6 * last / n:.1f} s")
-    for label, _, _ in real_cases:
+    for label, *_ in real_cases:
         w = rows[label][0]
         print(f"{label.split(')')[0]}): {w / last:.2f}x the plain path's time, {w / wall_ref:.2f}x drawing the plain "
               f"path's noise; target 5 M samples/s: {'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
@@ -239,8 +280,9 @@ def main(argv=None):
         w = rows[label][0]
         print(f"{label}: {w_np / w:.1f}x faster than the numpy dense kinematics; target 5 M samples/s: "
               f"{'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
-    print(f"floor of every new error on two threads (18 draws split over two streams' threads): "
-          f"{2 * n / floors[18] / 1e6:.2f} M samples/s; on one: {n / floors[18] / 1e6:.2f} M")
+    print(f"floors, one thread: 18 normal draws a sample (the former every-new-error path's) "
+          f"{n / floors[18] / 1e6:.2f} M samples/s, 6 (the sensors' draws now) {n / floors[6] / 1e6:.2f} M; "
+          f"case (a) against the 18-draw floor on one thread: {floors[18] / rows[real_cases[0][0]][0]:.2f}x")
     import os
     print(f"load average during the run: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
 

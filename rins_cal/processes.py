@@ -20,16 +20,50 @@ time reversibility of the stationary process it weighs them equally) plus a resi
 ``I_k = h (b_k + b_{k+1}) / 2 + e_k``, ``Var(e_k) = K^2 h^3 / 12`` (the Brownian bridge);
 it starts at zero (the turn-on bias is the constant bias).
 
-The residuals e_k are white and independent of the white noise of the same sensor, so the
-simulator folds them into that white noise (one normal draw a sample and axis, of variance
-``arw^2 h + Var(e_gm) + Var(e_rrw)``): the realisation is exact at the cost of one normal
-per process, axis and sample. With every process off the white noise is what it was.
+The residuals e_k are white and independent of the white noise of the same sensor.
 
-**Quantisation** is pulse counting: the true increment is added to an accumulator, the
-whole number of quanta in it is output and the remainder carried to the next sample. The
-accumulator starts at a uniform draw in [0, q) (the instrument's phase at turn-on). For any
-window of samples the sum of the outputs differs from the sum of the true increments by the
-difference of two remainders, so by less than one quantum, whatever the increments' size.
+**What the simulator draws: the innovations form.** Only the sum of the three terms is
+observed, one number a sample and axis: y_k = I_gm,k + I_rrw,k + v_k (v_k the white noise,
+of variance ``R = arw^2 h + Var(e_gm) + Var(e_rrw)``). With the state x_k = (b_gm, b_rrw)
+of one axis, ``x_{k+1} = F x_k + w_k`` (F = diag(phi, 1), Q = diag(s_gm^2, s_rw^2)) and
+``y_k = H x_k + A w_k + v_k`` (A = (w_gm, w_rrw), H = A (I + F)), the output sequence is a
+Gaussian process whose law is that of the Kalman filter's innovations:
+
+    S_k = H P_k H^T + A Q A^T + R,           K_k = (F P_k H^T + Q A^T) / S_k,
+    y_k = H xh_k + sqrt(S_k) z_k,            xh_{k+1} = F xh_k + K_k sqrt(S_k) z_k,
+    P_{k+1} = F P_k F^T + Q - K_k S_k K_k^T,
+
+z_k standard normal. Started from the known turn-on state (xh_0 = (b_gm,0, 0), P_0 = 0, the
+Gauss-Markov start drawn stationary) this is the *exact* joint law of the outputs given that
+state, at the cost of one normal a sample and axis (the white noise's own) instead of three:
+P, K and S are deterministic and common to the three axes (isotropic processes), so the
+recursion costs a few multiplications a sample. What is not realised is the hidden bias
+itself, which no output of the instrument shows either. With every process off, S_k = R and
+K_k = 0: the white noise is what it was.
+
+**Quantisation** is pulse counting (``quantiser = "counter"``): the true increment is added
+to an accumulator, the whole number of quanta in it is output and the remainder carried to
+the next sample. The accumulator starts at a uniform draw in [0, q) (the instrument's phase
+at turn-on). For any window of samples the sum of the outputs differs from the sum of the
+true increments by the difference of two remainders, so by less than one quantum, whatever
+the increments' size. At rest an axis with (almost) no rate keeps its remainder frozen for a
+whole stop: the accumulated error is not white.
+
+``quantiser = "dithered"``: a dithered RLG with the dither subtracted (the mechanical dither's
+angle is known from its pick-off). The counter counts the true increment plus the change of
+the dither angle d_k, and the output is the count minus that change:
+
+    acc = r_{k-1} + x_k + (d_k - d_{k-1}),   n_k = floor(acc / q),   r_k = acc - n_k q,
+    y_k = n_k q - (d_k - d_{k-1}),
+
+with d_k = q u_k, u_k uniform on [0, 1) fresh every sample (a dither amplitude of hundreds
+of quanta, incommensurate with the sampling, leaves a phase uniform modulo one quantum).
+The summed output's error is again r_0 - r_k, but r_k is now uniform and independent from
+sample to sample: the accumulated error is the white, uniform, variance q^2/12 sequence the
+linear engine's quantisation row models (:mod:`rins_cal.linear.process`), offset by the
+turn-on phase r_0 - q/2 (a constant attitude / velocity offset at the first sample,
+variance q^2/12, of the kind of an initial-attitude error). Sums over any window stay
+within one quantum of the true sums, as for the counter; the outputs are not whole quanta.
 """
 from __future__ import annotations
 
@@ -41,7 +75,10 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "process_kernel"]
+           "quantise", "quantise_dithered", "process_kernel", "triad_kernel", "QUANTISERS"]
+
+#: the quantiser models (``[errors] gyro_quantiser`` / ``accel_quantiser``)
+QUANTISERS = ("counter", "dithered")
 
 
 def _gm_residual_factor(x: float) -> float:
@@ -101,8 +138,19 @@ class TriadProcess:
 
     @property
     def residual_variance(self) -> float:
-        """Variance of the integral residuals, folded into the white noise."""
+        """Variance of the integral residuals (part of the white noise's variance R)."""
         return self.gm[3] + self.rrw[3]
+
+    def innovations(self, white_sigma: float) -> np.ndarray:
+        """The constants of :func:`triad_kernel` for white noise of 1-sigma ``white_sigma``
+        a sample: (white sigma, active, phi, H0, H1, Q0, Q1, A0, A1, A Q A^T, R) with R the
+        white variance plus the integral residuals (module docstring)."""
+        phi, s_gm, w_gm, _ = self.gm
+        _, s_rw, w_rw, _ = self.rrw
+        q0, q1 = s_gm * s_gm, s_rw * s_rw
+        r = white_sigma * white_sigma + self.residual_variance
+        return np.array([white_sigma, 1.0 if self.active else 0.0, phi, w_gm * (1.0 + phi), 2.0 * w_rw,
+                         q0, q1, w_gm, w_rw, w_gm * w_gm * q0 + w_rw * w_rw * q1, r])
 
 
 @dataclass
@@ -112,6 +160,11 @@ class ProcessState:
     gm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rrw: np.ndarray = field(default_factory=lambda: np.zeros(3))
     remainder: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: the innovations form's predicted state (3 axes x (Gauss-Markov, random walk)) and its
+    #: error covariance (P00, P01, P11), common to the axes; the dither angle of the last sample
+    xhat: np.ndarray = field(default_factory=lambda: np.zeros((3, 2)))
+    cov: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dither: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def to_dict(self) -> dict:
         return {"gm": self.gm.tolist(), "rrw": self.rrw.tolist(), "remainder": self.remainder.tolist()}
@@ -141,6 +194,21 @@ def process_kernel(out, rng_gm, phi, s_gm, w_gm, rng_rw, s_rw, w_rw, b_gm, b_rw)
             out[j, c] += acc
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _count(acc, q):
+    """(whole quanta in ``acc``, remainder in [0, q)), the remainder kept in range against
+    round-off in acc / q."""
+    count = math.floor(acc / q)
+    r = acc - count * q
+    if r < 0.0:
+        count -= 1.0
+        r = acc - count * q
+    elif r >= q:
+        count += 1.0
+        r = acc - count * q
+    return count, r
+
+
 @numba.njit(cache=True, nogil=True)
 def quantise(x, q, remainder):
     """Pulse counting in place: ``x`` ``(m, 3)`` true increments become whole multiples of
@@ -148,18 +216,89 @@ def quantise(x, q, remainder):
     m = x.shape[0]
     for j in range(m):
         for c in range(3):
-            acc = remainder[c] + x[j, c]
-            count = math.floor(acc / q)
-            out = count * q
-            r = acc - out
-            # keep the remainder in [0, q) against round-off in acc / q
-            if r < 0.0:
-                count -= 1.0
-                out = count * q
-                r = acc - out
-            elif r >= q:
-                count += 1.0
-                out = count * q
-                r = acc - out
-            x[j, c] = out
+            count, r = _count(remainder[c] + x[j, c], q)
+            x[j, c] = count * q
             remainder[c] = r
+
+
+@numba.njit(cache=True, nogil=True)
+def quantise_dithered(x, q, remainder, last, dither):
+    """The dithered counter in place (module docstring): ``x`` ``(m, 3)`` true increments,
+    ``dither`` ``(m, 3)`` the dither angles d_k in [0, q) (modulo one quantum), ``last``
+    ``(3,)`` the previous sample's dither angle and ``remainder`` ``(3,)``, carried in and out."""
+    m = x.shape[0]
+    for j in range(m):
+        for c in range(3):
+            dd = dither[j, c] - last[c]
+            count, r = _count(remainder[c] + x[j, c] + dd, q)
+            x[j, c] = count * q - dd
+            remainder[c] = r
+            last[c] = dither[j, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def triad_kernel(src, dst, rng, coef, cov, xhat, quantum, dithered, remainder, last, rng_dither):
+    """The stochastic part of one sensor triad and its quantiser, ``src`` ``(m, 3)`` (the
+    deterministic increments) -> ``dst`` ``(m, 3)`` (may be ``src``).
+
+    ``coef`` from :meth:`TriadProcess.innovations`: with the processes active each sample adds
+    the innovations form's output (module docstring; ``cov`` (P00, P01, P11) and ``xhat``
+    ``(3, 2)`` carried), else ``rng``'s white noise times ``coef[0]`` (numpy's draws, three a
+    sample in axis order; 0: none drawn). Then, ``quantum > 0``, the counter (``dithered``
+    False) or the dithered counter (dither angles ``quantum * rng_dither.random()``, three a
+    sample), ``remainder`` and ``last`` carried."""
+    m = src.shape[0]
+    sw = coef[0]
+    active = coef[1] > 0.0
+    phi = coef[2]
+    h0 = coef[3]
+    h1 = coef[4]
+    q0 = coef[5]
+    q1 = coef[6]
+    a0 = coef[7]
+    a1 = coef[8]
+    aqa = coef[9]
+    rr = coef[10]
+    p00 = cov[0]
+    p01 = cov[1]
+    p11 = cov[2]
+    k0 = 0.0
+    k1 = 0.0
+    ss = 0.0
+    for j in range(m):
+        if active:
+            hp0 = h0 * p00 + h1 * p01
+            hp1 = h0 * p01 + h1 * p11
+            s = h0 * hp0 + h1 * hp1 + aqa + rr
+            c0 = phi * hp0 + q0 * a0
+            c1 = hp1 + q1 * a1
+            k0 = c0 / s
+            k1 = c1 / s
+            p00 = phi * phi * p00 + q0 - k0 * c0
+            p01 = phi * p01 - k0 * c1
+            p11 = p11 + q1 - k1 * c1
+            ss = math.sqrt(s)
+        for c in range(3):
+            x = src[j, c]
+            if active:
+                e = ss * rng.standard_normal()
+                x = x + (h0 * xhat[c, 0] + h1 * xhat[c, 1] + e)
+                xhat[c, 0] = phi * xhat[c, 0] + k0 * e
+                xhat[c, 1] = xhat[c, 1] + k1 * e
+            elif sw > 0.0:
+                x = x + rng.standard_normal() * sw
+            if quantum > 0.0:
+                if dithered:
+                    d = quantum * rng_dither.random()
+                    dd = d - last[c]
+                    count, r = _count(remainder[c] + x + dd, quantum)
+                    x = count * quantum - dd
+                    last[c] = d
+                else:
+                    count, r = _count(remainder[c] + x, quantum)
+                    x = count * quantum
+                remainder[c] = r
+            dst[j, c] = x
+    cov[0] = p00
+    cov[1] = p01
+    cov[2] = p11

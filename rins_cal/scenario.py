@@ -25,8 +25,9 @@ The ``[errors]`` keys, their units and checks come from the source declarations
 (:data:`rins_cal.sources.REGISTRY`); the realistic instrument adds e.g.
 ``gyro_bias_instability`` / ``gyro_bias_correlation_time``, ``gyro_rate_random_walk``
 (deg/h/sqrt(h)), ``gyro_quantum`` (arcsec), ``accel_quantum`` (mm/s), ``accel_random_walk``
-(ug/sqrt(Hz)), ``*_repeatability`` (turn-on repeatability), and ``thermal_reading``
-(``"lag"`` or ``"paper"``). Sigmas must be finite and >= 0, time constants and quanta > 0
+(ug/sqrt(Hz)), ``*_repeatability`` (turn-on repeatability), ``thermal_reading``
+(``"lag"`` or ``"paper"``) and ``gyro_quantiser`` / ``accel_quantiser`` (``"counter"``, the
+default, or ``"dithered"``: rins_cal.processes). Sigmas must be finite and >= 0, time constants and quanta > 0
 (leave a key out for its default: no quantisation, 1 h). The preset ``realistic-rlg`` has
 them all.
 """
@@ -43,7 +44,7 @@ from . import earth
 from .config import InputError, Table, find_file_or_preset, load_toml, preset_names
 from .scheme import Scheme, load_scheme
 from .instrument import read_instrument
-from .sensors import THERMAL_READINGS, ErrorTable
+from .sensors import QUANTISERS, THERMAL_READINGS, ErrorTable
 from .sources import source_keys
 
 __all__ = ["Scenario", "load_scenario", "scenario_preset_names", "ERROR_KEYS"]
@@ -165,6 +166,8 @@ def scenario_from_dict(data: dict, source) -> Scenario:
     kw["magnetic_model"] = et.string("magnetic_model", "per-axis", choices=("isotropic", "per-axis", "full"))
     kw["draw_mode"] = et.string("draw", "normal", choices=("normal", "fixed"))
     kw["thermal_reading"] = et.string("thermal_reading", "lag", choices=THERMAL_READINGS)
+    for name in ("gyro_quantiser", "accel_quantiser"):
+        kw[name] = et.string(name, "counter", choices=QUANTISERS)
     et.check_unknown()
     instrument = read_instrument(root, source, rate_hz)
     root.check_unknown()

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from . import sources as _src
+from .processes import QUANTISERS
 from .sources import CATHODE_LAYOUTS, N_PARAMS, OFFDIAG, PARAM_BLOCKS, REGISTRY, SOURCE
 
 __all__ = ["SOURCES", "SensorErrors", "ErrorTable", "OFFDIAG", "run_rng", "TURN_ONS"]
@@ -72,6 +73,13 @@ class SensorErrors:
     gyro_quantum: float = 0.0       # angle increment quantum, rad (0: not quantised)
     accel_quantum: float = 0.0      # velocity increment quantum, m/s
     thermal_reading: str = "lag"    # "lag" (SPEC) or "paper" (eq. 9 read literally), see ErrorTable
+    gyro_quantiser: str = "counter"   # "counter" (pulse counting) or "dithered" (rins_cal.processes)
+    accel_quantiser: str = "counter"
+
+    def __post_init__(self):
+        for name in ("gyro_quantiser", "accel_quantiser"):
+            if getattr(self, name) not in QUANTISERS:
+                raise ValueError(f"{name} must be one of {', '.join(QUANTISERS)}, got {getattr(self, name)!r}")
 
     @property
     def gyro_matrix(self) -> np.ndarray:
@@ -111,11 +119,12 @@ class SensorErrors:
         return zero
 
 
-_STRING_FIELDS = ("thermal_reading",)
+_STRING_FIELDS = ("thermal_reading", "gyro_quantiser", "accel_quantiser")
 _SCALAR_FIELDS = ("gyro_arw", "accel_vrw", "thermal_tau", "gyro_bi_sigma", "gyro_bi_tau", "gyro_rrw",
                   "accel_bi_sigma", "accel_bi_tau", "accel_rrw", "gyro_quantum", "accel_quantum")
 #: model constants of a realisation that are not magnitudes (kept by ``only``)
-_SHAPE_FIELDS = ("thermal_tau", "gyro_bi_tau", "accel_bi_tau", "thermal_reading")
+_SHAPE_FIELDS = ("thermal_tau", "gyro_bi_tau", "accel_bi_tau", "thermal_reading", "gyro_quantiser",
+                 "accel_quantiser")
 THERMAL_READINGS = ("lag", "paper")
 
 
@@ -135,6 +144,9 @@ class ErrorTable:
     entries of G_th drawn.
     ``thermal_reading``: ``"lag"`` (SPEC: tau' = (u_g,s - tau)/T_th, dT_g = G_th tau) or
     ``"paper"`` — the paper's eq. 9 read literally, see :mod:`rins_cal.thermal_paper`.
+    ``gyro_quantiser``, ``accel_quantiser``: ``"counter"`` (pulse counting, remainder
+    carried) or ``"dithered"`` (a dithered RLG, the dither subtracted after counting: the
+    accumulated error white, the linear engine's quantisation row), see :mod:`rins_cal.processes`.
     ``magnetic_model``: ``"isotropic"`` (S_m = k I, one draw), ``"per-axis"`` (diagonal,
     one draw per gyro), ``"full"`` (nine draws).
     ``draw``: ``"normal"`` (zero-mean normal, the value as 1-sigma) or ``"fixed"`` (every
@@ -160,6 +172,8 @@ class ErrorTable:
     thermal_model: str = "cathode"
     cathode: str = "yzx"
     thermal_reading: str = "lag"
+    gyro_quantiser: str = "counter"
+    accel_quantiser: str = "counter"
     magnetic: float = 0.0
     magnetic_model: str = "per-axis"
     init_tilt: float = 0.0
@@ -190,6 +204,9 @@ class ErrorTable:
             raise ValueError(f"draw must be 'normal' or 'fixed', got {self.draw_mode!r}")
         if self.thermal_reading not in THERMAL_READINGS:
             raise ValueError(f"thermal_reading must be 'lag' or 'paper', got {self.thermal_reading!r}")
+        for name in ("gyro_quantiser", "accel_quantiser"):
+            if getattr(self, name) not in QUANTISERS:
+                raise ValueError(f"{name} must be one of {', '.join(QUANTISERS)}, got {getattr(self, name)!r}")
         for s in REGISTRY:
             for k in s.keys:
                 v = getattr(self, k.field)
@@ -268,7 +285,7 @@ def _offdiag(six: np.ndarray) -> np.ndarray:
 #: which parameter blocks make up each error source (random walk: none)
 SOURCE_BLOCKS = {s.name: s.blocks for s in REGISTRY}
 __all__ += ["PARAM_BLOCKS", "N_PARAMS", "SOURCE_BLOCKS", "to_vector", "from_vector", "prior_covariance",
-            "repeatability_covariance", "THERMAL_READINGS"]
+            "repeatability_covariance", "THERMAL_READINGS", "QUANTISERS"]
 
 
 def to_vector(e: SensorErrors) -> np.ndarray:

@@ -30,7 +30,7 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import ProcessState, TriadProcess, process_kernel, quantise
+from .processes import ProcessState, TriadProcess, triad_kernel
 from .thermal_paper import PaperThermal
 from .config import InputError
 from . import earth
@@ -54,7 +54,12 @@ STREAMS = {
     "gyro_quantiser_phase": NOISE_STREAM + 6, "accel_quantiser_phase": NOISE_STREAM + 7,
     "encoder_noise": NOISE_STREAM + 8, "time_stamp_jitter": NOISE_STREAM + 9,
     "dropped_samples": NOISE_STREAM + 10,
+    "gyro_dither": NOISE_STREAM + 11, "accel_dither": NOISE_STREAM + 12,
 }
+#: the samples of one step of the pipeline when a triad has processes or a quantiser, or the
+#: log has encoders or time stamps: the main thread computes the ideal increments of step
+#: c + 1 while the second finishes step c (noise, processes, quantiser, encoder, stamps)
+PIPELINE_STEP = 1 << 15
 
 
 @dataclass
@@ -305,6 +310,30 @@ def _segment_coefficients(timeline: Timeline, vecs_b: np.ndarray):
     return coef, gim
 
 
+@dataclass
+class _Triad:
+    """One sensor triad's stochastic part for :func:`rins_cal.processes.triad_kernel`."""
+
+    proc: TriadProcess
+    state: ProcessState
+    coef: np.ndarray
+    rng: np.random.Generator
+    dithered: bool
+    rng_dither: np.random.Generator
+    gm0: np.ndarray
+    remainder0: np.ndarray
+
+    @property
+    def finishes(self) -> bool:
+        """Whether triad_kernel finishes this triad (processes or a quantiser)."""
+        return self.proc.active or self.proc.quantum > 0
+
+    def finish(self, out):
+        st = self.state
+        triad_kernel(out, out, self.rng, self.coef, st.cov, st.xhat, self.proc.quantum, self.dithered,
+                     st.remainder, st.dither, self.rng_dither)
+
+
 class _SerialPool:
     """Stands in for a thread pool when there is nothing to run beside the main kernel."""
 
@@ -326,30 +355,33 @@ def default_threads() -> int:
 
 
 def _timing_chunk(tstate, k0, m, t_out, keep_out):
-    ts, kp = tstate.chunk(k0, m)
-    t_out[:] = ts
-    if kp is not None:
-        keep_out[:] = kp
+    tstate.chunk_into(k0, t_out, keep_out)
 
 
-def _without_rows(a: np.ndarray, drop: np.ndarray) -> np.ndarray:
-    """``a`` without the rows ``drop`` (sorted indices), compacted in place: the kept rows
-    move down over the dropped ones run by run (``a[mask]`` costs several times more); the
-    result is a view of ``a``."""
-    if len(drop) == 0:
-        return a
-    dst = int(drop[0])
-    for i, d in enumerate(drop):
-        stop = int(drop[i + 1]) if i + 1 < len(drop) else a.shape[0]
-        run = stop - int(d) - 1
-        a[dst:dst + run] = a[d + 1:stop]
-        dst += run
-    return a[:dst]
+class _Compactor:
+    """Drops the lost samples' rows step by step, as each step is finished (its rows still in
+    cache): the kept rows move down over the lost ones, run by run (``a[mask]`` costs several
+    times more). Rows only ever move down, so the step being computed meanwhile is untouched."""
 
+    def __init__(self, arrays, keep):
+        self.arrays = arrays
+        self.keep = keep
+        self.dst = 0
 
-def _process_chunk(buf, proc, st, rng_gm, rng_rw):
-    buf[:] = 0.0
-    process_kernel(buf, rng_gm, proc.gm[0], proc.gm[1], proc.gm[2], rng_rw, proc.rrw[1], proc.rrw[2], st.gm, st.rrw)
+    def run(self, k0: int, m: int):
+        drop = np.flatnonzero(~self.keep[k0:k0 + m])
+        if self.dst == k0 and len(drop) == 0:
+            self.dst = k0 + m
+            return
+        src, dst = k0, self.dst
+        for d in list(k0 + drop) + [k0 + m]:
+            run = int(d) - src
+            if run > 0 and dst != src:
+                for a in self.arrays:
+                    a[dst:dst + run] = a[src:src + run]
+            dst += run
+            src = int(d) + 1
+        self.dst = dst
 
 
 def _phase_tables(timeline: Timeline):
@@ -567,29 +599,31 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     # one stream per sensor triad, so the realisation does not depend on the chunk size
     rng_g = run_rng(scenario.seed, run, NOISE_STREAM)
     rng_a = run_rng(scenario.seed, run, NOISE_STREAM + 1)
-    # bias instability and rate random walk (rins_cal.processes): the states are drawn from
-    # their own streams, the integral residuals are folded into the white noise
+    # bias instability and rate random walk (rins_cal.processes): the turn-on Gauss-Markov state
+    # is drawn from its own stream, the outputs in the innovations form from the white noise's
     proc_g = TriadProcess.of(errors.gyro_bi_sigma, errors.gyro_bi_tau, errors.gyro_rrw, errors.gyro_quantum, dt)
     proc_a = TriadProcess.of(errors.accel_bi_sigma, errors.accel_bi_tau, errors.accel_rrw, errors.accel_quantum, dt)
     sg = errors.gyro_arw * math.sqrt(dt)
     sa = errors.accel_vrw * math.sqrt(dt)
-    if proc_g.residual_variance > 0:
-        sg = math.sqrt(sg * sg + proc_g.residual_variance)
-    if proc_a.residual_variance > 0:
-        sa = math.sqrt(sa * sa + proc_a.residual_variance)
-    states = []
-    for proc, sigma, names in ((proc_g, errors.gyro_bi_sigma, ("gyro_gauss_markov", "gyro_rate_random_walk",
-                                                                  "gyro_quantiser_phase")),
-                               (proc_a, errors.accel_bi_sigma, ("accel_gauss_markov", "accel_rate_random_walk",
-                                                                   "accel_quantiser_phase"))):
+    triads = []
+    for proc, sigma, white, rng_w, (name, quantiser) in (
+            (proc_g, errors.gyro_bi_sigma, sg, rng_g, ("gyro", errors.gyro_quantiser)),
+            (proc_a, errors.accel_bi_sigma, sa, rng_a, ("accel", errors.accel_quantiser))):
         st = ProcessState()
-        rng_gm = run_rng(scenario.seed, run, STREAMS[names[0]])
-        rng_rw = run_rng(scenario.seed, run, STREAMS[names[1]])
         if proc.gm[1] > 0:
-            st.gm = sigma * rng_gm.standard_normal(3)          # stationary start
+            st.gm = sigma * run_rng(scenario.seed, run, STREAMS[f"{name}_gauss_markov"]).standard_normal(3)
+            st.xhat[:, 0] = st.gm                              # stationary start, known to the recursion
         if proc.quantum > 0:
-            st.remainder = proc.quantum * run_rng(scenario.seed, run, STREAMS[names[2]]).random(3)
-        states.append((proc, st, rng_gm, rng_rw, st.gm.copy(), st.remainder.copy()))
+            st.remainder = proc.quantum * run_rng(scenario.seed, run, STREAMS[f"{name}_quantiser_phase"]).random(3)
+        triads.append(_Triad(proc, st, proc.innovations(white), rng_w, quantiser == "dithered",
+                             run_rng(scenario.seed, run, STREAMS[f"{name}_dither"]), st.gm.copy(),
+                             st.remainder.copy()))
+    # a triad with processes or a quantiser is finished by triad_kernel (its white noise too);
+    # the main kernels then draw none for it
+    if triads[0].finishes:
+        sg = 0.0
+    if triads[1].finishes:
+        sa = 0.0
     n_threads = default_threads() if threads is None else int(threads)
     # the general path works in smaller chunks (its node arrays are 3-4 times the samples)
     if general:
@@ -636,11 +670,18 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                              run_rng(scenario.seed, run, STREAMS["dropped_samples"]))
         t_stamp = np.empty(n)
         keep = np.ones(n, dtype=bool)
-    pbuf = [np.zeros((min(chunk, n), 3)) if p.active else None for p, *_ in states]
-    # the side work (processes, encoder, time stamps) draws from its own streams, so running it
-    # on a second thread beside the main kernel cannot change a number: threads=1 gives the same data
-    busy = any(p.active for p, *_ in states) or encoder is not None or tstate is not None
+    # the side work (noise, processes, quantisers, encoder, time stamps) draws from its own
+    # streams, each in order by one thread, so running it on a second thread beside the main
+    # kernel cannot change a number: threads=1 gives the same data
+    finish = [(tr, out) for tr, out in zip(triads, (dth, dvo)) if tr.finishes]
+    busy = bool(finish) or encoder is not None or tstate is not None
     pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
+    if busy and not general:
+        chunk = min(chunk, PIPELINE_STEP)
+    pending = []
+    compactor = None
+    if tstate is not None and timing.drop_rate > 0:
+        compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
     axes = np.ascontiguousarray(timeline.axis_b)
     # the paper's thermal reading (rins_cal.thermal_paper): a per-sample term added outside the kernel
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \
@@ -649,10 +690,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     for k0 in range(0, n, chunk):
         m = min(chunk, n - k0)
         sl = slice(k0, k0 + m)
-        # the processes and the encoder draw from their own streams: on a second thread,
-        # beside the main kernel (all kernels release the GIL)
-        side = [pool.submit(_process_chunk, buf[:m], proc, st, rng_gm, rng_rw)
-                for buf, (proc, st, rng_gm, rng_rw, _, _) in zip(pbuf, states) if proc.active]
+        # the encoder and the time stamps: on the second thread, beside the main kernel (all
+        # kernels release the GIL)
+        side = []
         if encoder is not None:
             side.append(pool.submit(
                 encoder_kernel, k0, dt, timeline.t0, timeline.gimbal0, timeline.gimbal_axis, timeline.gimbal_sign,
@@ -706,15 +746,20 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                         q[sl], lab[sl], turn[sl], seg_labels, seg_turn, axes, seg_state)
         if paper is not None:
             dth[sl] += paper.increments(q[sl])
-        for f in side:
+        # this step's noise, processes and quantisers on the second thread, while the main
+        # thread goes on to the next step's ideal increments; then its lost samples' rows go
+        side += [pool.submit(tr.finish, out[sl]) for tr, out in finish]
+        if compactor is not None:
+            side.append(pool.submit(compactor.run, k0, m))
+        for f in pending:
             f.result()
-        for out, buf, (proc, st, rng_gm, rng_rw, _, _) in zip((dth[sl], dvo[sl]), pbuf, states):
-            if proc.active:
-                out += buf[:m]
-            if proc.quantum > 0:
-                quantise(out, proc.quantum, st.remainder)
-        if progress is not None:
-            progress(k0 + m, n)
+        if progress is not None and k0 > 0:
+            progress(k0, n)
+        pending = side
+    for f in pending:
+        f.result()
+    if progress is not None:
+        progress(n, n)
     pool.shutdown()
     if general and gpool is not None:
         gpool.shutdown()
@@ -744,12 +789,15 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                      "kind": timeline.kind.tolist(), "turn": timeline.turn.tolist(),
                      "label": timeline.label.tolist(), "mat_bs0": timeline.mat_bs0.tolist()},
     }
-    if any(p.active or p.quantum > 0 for p, *_ in states):
+    if any(tr.proc.active or tr.proc.quantum > 0 for tr in triads):
         # the realisation's start state of the processes (the rest follows from the streams)
         meta["noise_streams"] = dict(STREAMS)
         meta["truth"]["process_state0"] = {
-            name: {"gauss_markov": st[4].tolist(), "quantiser_remainder": st[5].tolist()}
-            for name, st in zip(("gyro", "accel"), states)}
+            name: {"gauss_markov": tr.gm0.tolist(), "quantiser_remainder": tr.remainder0.tolist()}
+            for name, tr in zip(("gyro", "accel"), triads)}
+        meta["truth"]["process_realisation"] = (
+            "innovations form: the outputs' exact law given the turn-on state, one normal a sample and axis "
+            "(rins_cal.processes)")
     if field_b is not None:
         meta["segments"]["field_b"] = np.asarray(field_b, dtype=float).tolist()
     if turntable is not None and not turntable.ideal:
@@ -772,10 +820,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         meta["timing"] = {**timing.to_dict(), "n_nominal": n, "n_dropped": tstate.n_dropped}
         t_out = t_stamp
         if tstate.n_dropped:
-            drop = np.flatnonzero(~keep)
-            dth, dvo, q, lab, turn, t_out = (_without_rows(a, drop) for a in (dth, dvo, q, lab, turn, t_stamp))
+            kept = compactor.dst
+            dth, dvo, q, lab, turn, t_out = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))
             if encoder is not None:
-                encoder = _without_rows(encoder, drop)
+                encoder = encoder[:kept]
     if encoder is not None:
         meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
     return ImuData(dth, dvo, q, lab, turn, scenario.rate_hz, meta, t_stamp=t_out, encoder=encoder)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 __all__ = ["Timing", "TimingState"]
@@ -62,14 +63,29 @@ class TimingState:
 
     def chunk(self, k0: int, m: int):
         """(time stamps (m,), kept mask (m,) or None) of samples k0 .. k0+m-1."""
-        t = (np.arange(k0, k0 + m) + 1.0) * self.dt
-        if self.timing.jitter > 0:
-            t += self.timing.jitter * (self.rng_jitter.random(m) - 0.5)
-        keep = None
+        t = np.empty(m)
+        keep = np.ones(m, dtype=bool) if self.timing.drop_rate > 0 else None
+        self.chunk_into(k0, t, keep)
+        return t, keep
+
+    def chunk_into(self, k0: int, t_out: np.ndarray, keep_out: np.ndarray | None):
+        """The same into ``t_out`` ``(m,)`` and ``keep_out`` (``(m,)``, set to False where a
+        sample is lost; left alone without losses)."""
+        m = len(t_out)
+        _stamps(k0, self.dt, self.timing.jitter, self.rng_jitter, t_out)
         if self.timing.drop_rate > 0:
-            keep = np.ones(m, dtype=bool)
             while self.next_drop < k0 + m:
-                keep[self.next_drop - k0] = False
+                keep_out[self.next_drop - k0] = False
                 self.n_dropped += 1
                 self.next_drop += self._gap()
-        return t, keep
+
+
+@numba.njit(cache=True, nogil=True)
+def _stamps(k0, dt, jitter, rng, out):
+    """``(k0 + j + 1) dt`` plus ``jitter (u - 0.5)``, u of ``rng.random()`` (numpy's numbers,
+    one a sample; none drawn without jitter)."""
+    for j in range(out.shape[0]):
+        t = (k0 + j + 1.0) * dt
+        if jitter > 0.0:
+            t += jitter * (rng.random() - 0.5)
+        out[j] = t

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from rins_cal import units
 from rins_cal.processes import (TriadProcess, _gm_residual_factor, gauss_markov_coefficients, quantise,
-                                rrw_coefficients)
+                                quantise_dithered, rrw_coefficients)
 from rins_cal.scenario import load_scenario
 from rins_cal.scheme import NO_ROTATION
 from rins_cal.sensors import SensorErrors
@@ -97,6 +97,92 @@ def test_quantisation_is_sum_preserving_over_any_window(scale, mean, n, seed, ph
     assert np.all(_window_errors(out, true) < 1.0 + 1e-9 * max(1.0, scale * n))
     # the total is exact up to the change of remainder
     assert np.allclose(out.sum(axis=0) + rem, true.sum(axis=0) + phase, rtol=0, atol=1e-9 * max(1.0, scale * n))
+
+
+@settings(max_examples=200, deadline=None)
+@given(scale=st.floats(1e-4, 1e3), mean=st.floats(-5.0, 5.0), n=st.integers(1, 400),
+       seed=st.integers(0, 2 ** 32 - 1), phase=st.floats(0.0, 0.999999))
+def test_dithered_quantisation_is_sum_preserving_over_any_window(scale, mean, n, seed, phase):
+    """The dithered counter (dither added before counting, subtracted after): the same bound,
+    every window's sum within one quantum of the true sum, for any increments and dither."""
+    rng = np.random.default_rng(seed)
+    true = (mean + rng.standard_normal((n, 3))) * scale
+    dither = rng.random((n, 3))
+    out = true.copy()
+    rem, last = np.full(3, phase), np.zeros(3)
+    quantise_dithered(out, 1.0, rem, last, dither)
+    assert np.all((rem >= 0) & (rem < 1.0))
+    assert np.array_equal(last, dither[-1])
+    tol = 1e-9 * max(1.0, scale * n)
+    assert np.all(_window_errors(out, true) < 1.0 + tol)
+    assert np.allclose(out.sum(axis=0) + rem, true.sum(axis=0) + phase, rtol=0, atol=tol)
+    # counts of the dithered angle: each output plus its dither change is whole quanta
+    dd = np.diff(np.vstack([np.zeros((1, 3)), dither]), axis=0)
+    assert np.allclose(out + dd, np.round(out + dd), rtol=0, atol=tol)
+
+
+def test_dithered_accumulated_error_is_white_and_uniform(static):
+    """``gyro_quantiser = "dithered"``, 1.5 arcsec at rest (0.15 arcsec a sample at most): the
+    accumulated error e_k = sum(out - true) is r_0 - r_k with r_k uniform on [0, q) and
+    independent sample to sample, the linear engine's model: its variance about the turn-on
+    offset is q^2/12 and its lag-1 and lag-100 autocorrelations vanish (4 standard errors);
+    the counter's accumulated error at rest is frozen for many samples (lag-1 correlation near 1)."""
+    q = 1.5 * units.ARCSEC
+    dur = 500.0
+    ideal = _ideal(static, dur)
+    for quantiser in ("dithered", "counter"):
+        d = simulate(static, SensorErrors(gyro_quantum=q, gyro_quantiser=quantiser), duration=dur, field_n=FIELD)
+        e = np.cumsum(d.dtheta - ideal.dtheta, axis=0)
+        r0 = np.array(d.meta["truth"]["process_state0"]["gyro"]["quantiser_remainder"])
+        r = r0 - e                                              # the remainders r_k
+        assert np.all((r > -1e-9 * q) & (r < q * (1 + 1e-9)))
+        assert np.all(_window_errors(d.dtheta, ideal.dtheta) < q * (1 + 1e-9))
+        n = len(e)
+        x = r / q - 0.5
+        rho1 = np.mean(x[1:] * x[:-1], axis=0) / np.mean(x * x, axis=0)
+        if quantiser == "counter":
+            assert np.all(rho1 > 0.5), rho1
+            continue
+        assert np.all(np.abs(np.mean(x * x, axis=0) * 12 - 1) < 4 * math.sqrt(0.8 / n)), np.mean(x * x, axis=0) * 12
+        assert np.all(np.abs(np.mean(x, axis=0)) < 4 * math.sqrt(1 / 12 / n))
+        rho100 = np.mean(x[100:] * x[:-100], axis=0) / np.mean(x * x, axis=0)
+        assert np.all(np.abs(rho1) < 4 / math.sqrt(n)) and np.all(np.abs(rho100) < 4 / math.sqrt(n)), (rho1, rho100)
+        assert not np.allclose(d.dtheta / q, np.round(d.dtheta / q))      # dither subtracted: not whole quanta
+
+
+def test_dithered_quantiser_draws_its_own_stream(static):
+    """The dither has its own stream: switching it on changes nothing else (the accelerometer,
+    the attitude truth), and the gyro outputs differ from the counter's."""
+    q = 1.5 * units.ARCSEC
+    e = dict(gyro_arw=1e-7, accel_vrw=1e-5, gyro_quantum=q, accel_quantum=1e-4)
+    a = simulate(static, SensorErrors(**e), duration=60.0, field_n=FIELD)
+    b = simulate(static, SensorErrors(**e, gyro_quantiser="dithered"), duration=60.0, field_n=FIELD)
+    assert np.array_equal(a.dv, b.dv) and np.array_equal(a.q_ns, b.q_ns)
+    assert not np.array_equal(a.dtheta, b.dtheta)
+    assert b.meta["truth"]["errors"]["gyro_quantiser"] == "dithered"
+    c = simulate(static, SensorErrors(**e, gyro_quantiser="dithered", accel_quantiser="dithered"),
+                 duration=60.0, field_n=FIELD)
+    assert np.array_equal(b.dtheta, c.dtheta) and not np.array_equal(b.dv, c.dv)
+
+
+def test_quantiser_option_in_scenario_files(tmp_path):
+    from rins_cal.config import InputError
+
+    assert load_scenario("realistic-rlg").errors.gyro_quantiser == "dithered"     # what its comment says
+    assert load_scenario("jo2023").errors.gyro_quantiser == "counter"
+    base = ('[scenario]\nduration = "1 h"\nscheme = "single-axis-4"\n[site]\nlatitude = "45 deg"\n'
+            'longitude = "10 deg"\n[errors]\ngyro_quantum = "1.5 arcsec"\n')
+    p = tmp_path / "s.toml"
+    p.write_text(base + 'gyro_quantiser = "dithered"\naccel_quantiser = "counter"\n')
+    assert load_scenario(p).errors.gyro_quantiser == "dithered"
+    assert load_scenario(p).errors.draw(1, 0).gyro_quantiser == "dithered"
+    p.write_text(base + 'gyro_quantiser = "dither"\n')
+    with pytest.raises(InputError) as exc:
+        load_scenario(p)
+    assert exc.value.key == "errors.gyro_quantiser" and "counter, dithered" in str(exc.value)
+    assert str(p) in str(exc.value)
+    with pytest.raises(ValueError):
+        SensorErrors(accel_quantiser="dithered ")
 
 
 def test_realistic_quantum_at_rest(static):
@@ -234,3 +320,33 @@ def test_processes_on_top_of_every_old_error():
     # a Gauss-Markov rate of sigma 0.003 deg/h, plus the ARW rescaled by 1 + O(1e-10)
     assert np.abs(diff).max() < 6 * 0.003 * units.DEG_PER_H
     assert np.std(diff) > 0.1 * 0.003 * units.DEG_PER_H
+
+
+# ------------------------------------------------------------------ quantisers against the linear engine
+
+def _quantiser_agreement(quantiser, runs, hours, rate_hz):
+    from rins_cal.reports.realistic import quantisation_against_engine
+
+    return quantisation_against_engine(load_scenario("realistic-rlg"), quantiser, runs=runs, hours=hours,
+                                       rate_hz=rate_hz)
+
+
+def test_dithered_quantiser_agrees_with_the_linear_engine_fast():
+    """The preset's dithered gyro quantiser alone (1.5 arcsec) through the nonlinear strapdown,
+    24 runs of 2 h of the 16-position scheme at 10 Hz (the row grows as sqrt(dt): 27 m), the
+    turn-on phase's path taken off run by run: mean square within 3 standard errors of the
+    linear engine's quantisation row; as simulated, within 3 of the row plus the phase's
+    exact mean square."""
+    r = _quantiser_agreement("dithered", 24, 2.0, 10.0)
+    assert r["linear"] > 20.0
+    assert abs(r["z"]) < 3.0, r
+    assert abs(r["z_raw"]) < 3.0, r
+
+
+@pytest.mark.slow
+def test_dithered_quantiser_agrees_with_the_linear_engine_at_100_hz():
+    """The same at the preset's 100 Hz (row 8.7 m), 64 runs; and at 10 Hz with 200 runs."""
+    r = _quantiser_agreement("dithered", 64, 2.0, 100.0)
+    assert abs(r["z"]) < 3.0 and abs(r["z_raw"]) < 3.0, r
+    r = _quantiser_agreement("dithered", 200, 2.0, 10.0)
+    assert abs(r["z"]) < 3.0 and abs(r["z_raw"]) < 3.0, r

@@ -18,6 +18,8 @@ import re
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .. import units
 from ..config import InputError, find_file_or_preset
 from ..scenario import load_scenario
@@ -44,29 +46,59 @@ def _preset_lines(path: Path) -> list[tuple[str, str, str]]:
     return out
 
 
-def _undithered_quantisation(sc, runs: int = 12, hours: float = 2.0) -> dict:
-    """The simulator's pulse counting (rins_cal.processes: no dither, random turn-on phase)
-    through the nonlinear strapdown, against the linear engine's white model: TRMS over
-    ``hours`` of the 16-position scheme at the scenario's rate, ``runs`` runs."""
+def quantisation_against_engine(sc, quantiser: str, *, runs: int = 12, hours: float = 2.0,
+                                rate_hz: float | None = None) -> dict:
+    """The simulator's gyro quantiser (``quantiser``: ``"dithered"`` or ``"counter"``, the
+    scenario's quantum, every other error off) through the nonlinear strapdown, against the
+    linear engine's quantisation row: ``runs`` runs of ``hours`` of the scenario's scheme.
+
+    The quantiser's turn-on phase r_0 (``meta.truth.process_state0``) makes the first
+    increment carry a constant r_0 - q/2 on top of the white part: with the strapdown started
+    from the true attitude it is an initial attitude error phi(0) = -mat_ns(0) (r_0 - q/2)
+    (variance q^2/12 an axis), which the row does not have (an alignment on the same counts
+    would take it in). Each run's path of that phi(0) (linear engine) is taken off its
+    nonlinear path; the mean square of what is left is set against the row, the raw mean square
+    against the row plus the phase's exact mean square. Returns TRMS (m) and standard errors."""
     from ..linear import LinearEngine
     from ..navigate import navigate
-    from ..sensors import SensorErrors
+    from ..rotation import quat_to_mat
+    from ..sensors import N_PARAMS, PARAM_BLOCKS, SensorErrors
     from ..simulate import simulate
     from ..sources import Process
 
+    if rate_hz is not None:
+        sc = sc.with_(rate_hz=rate_hz)
     field = sc.field_n()
-    e = SensorErrors(gyro_quantum=sc.errors.gyro_quantum)
-    ms = []
-    for run in range(runs):
-        nl = navigate(simulate(sc, e, run=run, duration=hours * units.HOUR, field_n=field), output_step=60.0)
-        ms.append(nl.trms ** 2)
-    ms = sorted(ms)
-    mean = sum(ms) / len(ms)
-    sd = math.sqrt(sum((m - mean) ** 2 for m in ms) / (len(ms) - 1))
+    q = sc.errors.gyro_quantum
+    e = SensorErrors(gyro_quantum=q, gyro_quantiser=quantiser)
     eng = LinearEngine(sc, duration=hours * units.HOUR, output_step=60.0, field_n=field)
-    lin = eng.process_covariance((Process("gyro", "quantisation", e.gyro_quantum),)).trms
-    return {"runs": runs, "hours": hours, "trms": math.sqrt(mean), "se": sd / math.sqrt(len(ms)) / (2 * math.sqrt(mean)),
-            "linear": lin, "quantum_arcsec": e.gyro_quantum / units.ARCSEC}
+    row = eng.process_covariance((Process("gyro", "quantisation", q),))
+    p_phase = np.zeros((N_PARAMS, N_PARAMS))
+    blk = PARAM_BLOCKS["init_att"]
+    p_phase[blk, blk] = np.eye(3) * q * q / 12.0
+    ms_phase = eng.covariance(param_cov=p_phase, gyro_arw=0.0, accel_vrw=0.0, procs=()).mean_square
+    ms, raw = [], []
+    for run in range(runs):
+        data = simulate(sc, e, run=run, duration=hours * units.HOUR, field_n=field)
+        nl = navigate(data, output_step=60.0)
+        r0 = np.asarray(data.meta["truth"]["process_state0"]["gyro"]["quantiser_remainder"], dtype=float)
+        ph = eng.run(SensorErrors(init_att=-quat_to_mat(data.q_ns0) @ (r0 - q / 2.0)))
+        ms.append(float(np.mean((nl.north - ph.north) ** 2 + (nl.east - ph.east) ** 2)))
+        raw.append(float(np.mean(nl.north ** 2 + nl.east ** 2)))
+
+    def stats(x):
+        x = np.asarray(x)
+        mean, se = float(x.mean()), float(x.std(ddof=1) / math.sqrt(len(x)))
+        return mean, se, math.sqrt(mean), se / (2.0 * math.sqrt(mean))
+
+    m, m_se, t, t_se = stats(ms)
+    mr, mr_se, tr, tr_se = stats(raw)
+    return {"quantiser": quantiser, "runs": runs, "hours": hours, "rate_hz": sc.rate_hz,
+            "quantum_arcsec": q / units.ARCSEC, "ms": m, "ms_se": m_se, "trms": t, "se": t_se,
+            "ms_raw": mr, "ms_raw_se": mr_se, "trms_raw": tr, "se_raw": tr_se,
+            "ms_linear": row.mean_square, "linear": row.trms, "ms_phase": ms_phase,
+            "linear_with_phase": math.sqrt(row.mean_square + ms_phase),
+            "z": (m - row.mean_square) / m_se, "z_raw": (mr - row.mean_square - ms_phase) / mr_se}
 
 
 def compute(*, runs: int = 50, runner=None, progress=None) -> dict:
@@ -109,7 +141,7 @@ def compute(*, runs: int = 50, runner=None, progress=None) -> dict:
         if math.isfinite(r.z) and abs(r.z) > 3 and r.name != "all":
             mc = eng.monte_carlo(sc.errors.only(r.name), 20 * runs, sc.seed)
             recheck[r.name] = (20 * runs, mc.trms_total, mc.trms_stderr, r.trms_cov)
-    quant = _undithered_quantisation(sc)
+    quant = {k: quantisation_against_engine(sc, k, runs=24) for k in ("dithered", "counter")}
     return {"scenario": sc, "budget": budget, "quant": quant, "full_fit": full_fit, "after": after, "rows": rows, "jo2023_all": jo.row("all"),
             "preset": _preset_lines(find_file_or_preset(SCENARIO, "rins_cal.presets.scenarios", "scenario")),
             "t_budget": t_budget, "recheck": recheck, "elapsed": time.perf_counter() - t0, "runs": runs}
@@ -200,17 +232,33 @@ def render(rep: dict) -> str:
       "IMU frame is turned with the IMU and leaves a random walk of density (r q)^2 dt / 12 across the turn "
       "axis (summation by parts; checked against pulse counting integrated into an attitude). That, not the "
       "tilt jitter, makes the gyro row. The model assumes the remainder is uniform and independent from "
-      "sample to sample, as the dither of a mechanically dithered RLG makes it. Without dither it is not an "
-      "upper bound, see below.")
-    qz = rep["quant"]
-    a(f"* **Quantisation without dither.** The simulator's pulse counting (`rins_cal.processes`: remainder "
-      f"carried, random phase at turn-on, no dither), {qz['quantum_arcsec']:g} arcsec, through the nonlinear "
-      f"strapdown: {qz['runs']} runs of {qz['hours']:g} h give TRMS {_f(qz['trms'])} ± {_f(qz['se'], 2)} m, "
-      f"against {_f(qz['linear'])} m of the linear engine's white model. At rest an axis with (almost) no rate "
-      "(the one pointing east in each stop of this scheme) keeps its remainder through the stop and gets a "
-      "fresh one in each turn: a tilt of up to one quantum held for a stop, which the white model does not "
-      "have. So the quantisation row holds for a dithered RLG; for an undithered counter it is low, and the "
-      "linear engine does not model that case yet.")
+      "sample to sample, as the dither of a mechanically dithered RLG makes it: the preset's gyro quantiser "
+      "is `dithered` (`gyro_quantiser`, `rins_cal.processes`: the counter sees the true increment plus the "
+      "dither angle, which is subtracted after counting). Its accelerometer quantiser is a `counter` "
+      "(a V/F converter has no dither), for which the accelerometer row is not a bound (below).")
+    qd, qc = rep["quant"]["dithered"], rep["quant"]["counter"]
+    a(f"* **The quantisers through the nonlinear strapdown.** The simulator's gyro quantiser alone, "
+      f"{qd['quantum_arcsec']:g} arcsec, {qd['runs']} runs of {qd['hours']:g} h at {qd['rate_hz']:g} Hz each, "
+      "against the linear engine's row "
+      f"({_f(qd['linear'])} m). The quantiser's random turn-on phase r_0 puts a constant r_0 − q/2 into the "
+      "first increment: with the strapdown started from the true attitude, an initial attitude error of "
+      f"q/√12 an axis ({_f(math.sqrt(qd['ms_phase']))} m alone, exact covariance), which an alignment on the "
+      "same counts would take in; the row does not have it. Each run's path of that error (linear engine, "
+      "from the recorded phase) is taken off, and the rest is set against the row "
+      "(`rins_cal.reports.realistic.quantisation_against_engine`):")
+    a("")
+    a("| quantiser | TRMS, phase taken off (m) | ± | linear row (m) | z | TRMS as simulated (m) | ± | row + phase (m) |")
+    a("|---|---|---|---|---|---|---|---|")
+    for qz in (qd, qc):
+        a(f"| {qz['quantiser']} | {_f(qz['trms'])} | {_f(qz['se'], 2)} | {_f(qz['linear'])} | {_f(qz['z'], 2)} | "
+          f"{_f(qz['trms_raw'])} | {_f(qz['se_raw'], 2)} | {_f(qz['linear_with_phase'])} |")
+    a("")
+    a("  z = (MC mean square − row) / its standard error. The dithered quantiser is what the row models "
+      "(tests: `tests/test_processes.py`, a default test at 10 Hz and a slow one at 100 Hz). The undithered "
+      "counter is not covered: at rest an axis with (almost) no rate (the one pointing east in each stop of "
+      "this scheme) keeps its remainder through the stop and gets a fresh one in each turn, a tilt of up to "
+      "one quantum held for a stop, which the white model does not have; the linear engine does not model "
+      "that case.")
     a(f"* **Accelerometer white noise** (VRW): {_f(cov('accel_random_walk'))} NM (against the Schuler closed form "
       "in the tests).")
     a(f"* **Turn-on repeatability**: gyro {_f(cov('gyro_turn_on'))} NM, accelerometer {_f(cov('accel_turn_on'))} NM "
