@@ -272,8 +272,9 @@ def triad_kernel(src, dst, rng, coef, cov, xhat, quantum, dithered, remainder, l
             s = h0 * hp0 + h1 * hp1 + aqa + rr
             c0 = phi * hp0 + q0 * a0
             c1 = hp1 + q1 * a1
-            k0 = c0 / s
-            k1 = c1 / s
+            inv = 1.0 / s
+            k0 = c0 * inv
+            k1 = c1 * inv
             p00 = phi * phi * p00 + q0 - k0 * c0
             p01 = phi * p01 - k0 * c1
             p11 = p11 + q1 - k1 * c1

@@ -17,6 +17,7 @@ chunks so a long run shows progress and keeps memory bounded.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -334,6 +335,22 @@ class _Triad:
                      st.remainder, st.dither, self.rng_dither)
 
 
+@functools.lru_cache(maxsize=8)
+def _cached_timeline(scheme, duration, turntable) -> Timeline:
+    return scheme.timeline(duration, turntable=turntable)
+
+
+def _scheme_timeline(scheme, duration: float, turntable) -> Timeline:
+    """The scheme's timeline over ``duration``, built once per (scheme, duration, turntable)
+    and kept (the 8 last): a Monte Carlo simulates the same scheme run after run, and for a
+    2 h run of the 16-position scheme building it costs about a tenth of the simulation.
+    The simulator only reads it."""
+    try:
+        return _cached_timeline(scheme, float(duration), turntable)
+    except TypeError:                   # an unhashable scheme or turntable: build it each time
+        return scheme.timeline(duration, turntable=turntable)
+
+
 class _SerialPool:
     """Stands in for a thread pool when there is nothing to run beside the main kernel."""
 
@@ -534,7 +551,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if turntable is None:
             turntable = getattr(scenario.scheme, "turntable", None)
         try:
-            timeline = scenario.scheme.timeline(duration, turntable=turntable)
+            timeline = _scheme_timeline(scenario.scheme, duration, turntable)
         except ValueError as exc:          # a turn no gimbal makes, with encoders or non-orthogonality
             raise InputError(str(exc), source=scenario.scheme.source or None, key="turntable",
                              fix="encoders and non-orthogonality need turns about the outer (U) or inner (IMU x) "
@@ -678,7 +695,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
     if busy and not general:
         chunk = min(chunk, PIPELINE_STEP)
-    pending = []
+    pending, prev_m = [], 0
     compactor = None
     if tstate is not None and timing.drop_rate > 0:
         compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
@@ -700,8 +717,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 timeline.rate, enc_off, turntable.encoder_noise, rng_enc,
                 2 * math.pi / max(turntable.encoder_counts, 1) if turntable.encoder_counts else 0.0,
                 turntable.encoder_counts, encoder[sl], enc_state))
-        if tstate is not None:
-            side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
+        if tstate is not None:          # cheap: here, so the second thread carries the heavier part
+            _timing_chunk(tstate, k0, m, t_stamp[sl], keep[sl])
         if general:
             cap = node_capacity(m, k0 * dt, (k0 + m) * dt, boundaries)
             nodes_t, nodes_w, nodes_seg, nodes_ph, arrs_all, vec_all = bufs.get(cap)
@@ -747,17 +764,20 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if paper is not None:
             dth[sl] += paper.increments(q[sl])
         # this step's noise, processes and quantisers on the second thread, while the main
-        # thread goes on to the next step's ideal increments; then its lost samples' rows go
+        # thread drops the lost rows of the step before and goes on to the next step's ideal
+        # increments
         side += [pool.submit(tr.finish, out[sl]) for tr, out in finish]
-        if compactor is not None:
-            side.append(pool.submit(compactor.run, k0, m))
         for f in pending:
             f.result()
+        if compactor is not None and k0 > 0:
+            compactor.run(k0 - prev_m, prev_m)
         if progress is not None and k0 > 0:
             progress(k0, n)
-        pending = side
+        pending, prev_m = side, m
     for f in pending:
         f.result()
+    if compactor is not None:
+        compactor.run(n - prev_m, prev_m)
     if progress is not None:
         progress(n, n)
     pool.shutdown()

@@ -230,6 +230,37 @@ def test_gauss_markov_variance_and_autocorrelation(static):
             assert np.all(np.abs(r - r_th) < 4 * math.sqrt((1 + 2 * np.sum(rho ** 2)) / n_win)), (lag, r, r_th)
 
 
+@pytest.mark.slow
+def test_innovations_form_gives_the_law_of_white_noise_gauss_markov_and_random_walk_together(static):
+    """White noise, Gauss-Markov bias and rate random walk on one triad at comparable size over
+    the record (where the innovations form's gains matter): over 200 runs of 60 s, the
+    variance of the whole record's sum and the covariance of its two halves' sums against
+    the closed forms, arw^2 T + 2 s^2 tau^2 (x - 1 + e^-x) + K^2 T^3 / 3 and
+    s^2 tau^2 (1 - e^-X)^2 + K^2 a^3 / 2 (a = T/2, X = a/tau), 4 standard errors over 600 axes."""
+    arw, sigma, tau, k = 1e-6, 1.9e-7, 20.0, 2.9e-8
+    e = SensorErrors(gyro_arw=arw, gyro_bi_sigma=sigma, gyro_bi_tau=tau, gyro_rrw=k)
+    dur = 60.0
+    ideal = _ideal(static, dur)
+    a_sum, b_sum = [], []
+    for run in range(200):
+        d = simulate(static, e, duration=dur, run=run, field_n=FIELD)
+        inc = d.dtheta - ideal.dtheta
+        half = len(inc) // 2
+        a_sum.append(inc[:half].sum(axis=0))
+        b_sum.append(inc[half:].sum(axis=0))
+    a_sum, b_sum = np.concatenate(a_sum), np.concatenate(b_sum)
+    tot = a_sum + b_sum
+    x, a = dur / tau, dur / 2
+    var_th = arw ** 2 * dur + 2 * sigma ** 2 * tau ** 2 * (x + math.expm1(-x)) + k ** 2 * dur ** 3 / 3
+    n = len(tot)
+    assert abs(np.mean(tot ** 2) / var_th - 1) < 4 * math.sqrt(2 / n), np.mean(tot ** 2) / var_th
+    var_half = arw ** 2 * a + 2 * sigma ** 2 * tau ** 2 * (a / tau + math.expm1(-a / tau)) + k ** 2 * a ** 3 / 3
+    cov_th = sigma ** 2 * tau ** 2 * (-math.expm1(-a / tau)) ** 2 + k ** 2 * a ** 3 / 2
+    assert cov_th > 0.2 * var_half                              # the processes matter at this scale
+    se = math.sqrt((var_half * var_half + cov_th ** 2) / n)    # roughly: the second half's variance is larger
+    assert abs(np.mean(a_sum * b_sum) - cov_th) < 4 * 1.5 * se, (np.mean(a_sum * b_sum), cov_th)
+
+
 def test_rate_random_walk_variance_over_runs(static):
     """Rate random walk only, 240 runs of 30 s: the bias after T has variance K^2 T and the angle
     (the integral of the bias) K^2 T^3 / 3, each against the chi-square spread of 720 axes."""
