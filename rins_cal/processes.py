@@ -75,7 +75,7 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "quantise_dithered", "process_kernel", "triad_kernel", "QUANTISERS"]
+           "quantise", "quantise_dithered", "triad_kernel", "QUANTISERS"]
 
 #: the quantiser models (``[errors] gyro_quantiser`` / ``accel_quantiser``)
 QUANTISERS = ("counter", "dithered")
@@ -168,30 +168,6 @@ class ProcessState:
 
     def to_dict(self) -> dict:
         return {"gm": self.gm.tolist(), "rrw": self.rrw.tolist(), "remainder": self.remainder.tolist()}
-
-
-@numba.njit(cache=True, nogil=True)
-def process_kernel(out, rng_gm, phi, s_gm, w_gm, rng_rw, s_rw, w_rw, b_gm, b_rw):
-    """Add the integrals of the Gauss-Markov and random-walk biases over each sample to
-    ``out`` ``(m, 3)`` in place, advancing the states ``b_gm``, ``b_rw`` ``(3,)``. A process
-    whose innovation sigma is 0 draws nothing (its stream is left untouched)."""
-    m = out.shape[0]
-    do_gm = s_gm > 0.0
-    do_rw = s_rw > 0.0
-    for j in range(m):
-        for c in range(3):
-            acc = 0.0
-            if do_gm:
-                b0 = b_gm[c]
-                b1 = phi * b0 + s_gm * rng_gm.standard_normal()
-                acc += w_gm * (b0 + b1)
-                b_gm[c] = b1
-            if do_rw:
-                b0 = b_rw[c]
-                b1 = b0 + s_rw * rng_rw.standard_normal()
-                acc += w_rw * (b0 + b1)
-                b_rw[c] = b1
-            out[j, c] += acc
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

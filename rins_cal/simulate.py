@@ -13,7 +13,12 @@ state starts settled in the start attitude (``tau(0) = u_g,s(0)``).
 
 White noise comes from a ``numpy.random.Generator`` (one stream per run), so the same
 seed gives bit-identical data; the hot loop is compiled with numba and runs in
-chunks so a long run shows progress and keeps memory bounded.
+chunks so a long run shows progress and keeps memory bounded. With the realistic
+instrument's processes, quantisers, encoders or time stamps the chunks are steps of a
+two-thread pipeline (:data:`PIPELINE_STEP`): the main thread computes the ideal increments of
+a step while the second adds the previous step's noise, processes (innovations form,
+:mod:`rins_cal.processes`) and quantisers and draws its encoder readings; every stream is
+drawn in order by one thread, so the data do not depend on the thread count or the chunk.
 """
 from __future__ import annotations
 

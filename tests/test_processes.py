@@ -316,9 +316,16 @@ def test_data_do_not_depend_on_the_thread_count():
               turntable=Turntable(encoder=True, encoder_resolution=1e-5, encoder_noise=1e-6))
     a = simulate(sc, e, threads=1, **kw)
     b = simulate(sc, e, threads=2, **kw)
+    c = simulate(sc, e, threads=2, **{**kw, "chunk": 1 << 20})        # pipeline steps of 32768 samples
     for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
+        assert np.array_equal(getattr(a, k), getattr(c, k)), k
     assert a.meta["timing"]["n_dropped"] > 0
+    # the dithered quantiser's stream too
+    e.gyro_quantiser = e.accel_quantiser = "dithered"
+    a = simulate(sc, e, threads=1, **kw)
+    b = simulate(sc, e, threads=2, **{**kw, "chunk": 1 << 20})
+    assert np.array_equal(a.dtheta, b.dtheta) and np.array_equal(a.dv, b.dv)
 
 
 def test_white_noise_is_numpys_stream(static):

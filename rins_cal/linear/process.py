@@ -21,7 +21,10 @@ counted in quanta with the remainder carried, so the *accumulated* error of the 
 increments, e_s(t), stays within one quantum: the attitude (gyro) or velocity (accel)
 error it causes is bounded, not a random walk. Model: e_s uniform, variance q^2/12,
 independent from sample to sample: a dithered RLG (the dither randomises the remainder
-every sample). **Not** modelled: an undithered counter at rest, where an axis with
+every sample), the simulator's ``gyro_quantiser = "dithered"`` (agreement through the nonlinear
+strapdown: ``tests/test_processes.py``; the quantiser's turn-on phase, a constant offset of the
+first increment, is an initial attitude error of q/sqrt(12) an axis that this row leaves to
+``init_att``). **Not** modelled: an undithered counter at rest, where an axis with
 (almost) no rate keeps its remainder frozen through a whole stop and gets a fresh one in
 each turn, a stop-long tilt error of up to one quantum; that is larger than this model
 (docs/realistic-instrument.md measures it with the simulator's pulse counting). Writing
