@@ -75,7 +75,7 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "quantise_dithered", "triad_kernel", "QUANTISERS"]
+           "quantise", "quantise_dithered", "triads_kernel", "QUANTISERS"]
 
 #: the quantiser models (``[errors] gyro_quantiser`` / ``accel_quantiser``)
 QUANTISERS = ("counter", "dithered")
@@ -142,7 +142,7 @@ class TriadProcess:
         return self.gm[3] + self.rrw[3]
 
     def innovations(self, white_sigma: float) -> np.ndarray:
-        """The constants of :func:`triad_kernel` for white noise of 1-sigma ``white_sigma``
+        """The constants of :func:`triads_kernel` for white noise of 1-sigma ``white_sigma``
         a sample: (white sigma, active, phi, H0, H1, Q0, Q1, A0, A1, A Q A^T, R) with R the
         white variance plus the integral residuals (module docstring)."""
         phi, s_gm, w_gm, _ = self.gm
@@ -173,7 +173,10 @@ class ProcessState:
 @numba.njit(cache=True, nogil=True, inline="always")
 def _count(acc, q):
     """(whole quanta in ``acc``, remainder in [0, q)), the remainder kept in range against
-    round-off in acc / q."""
+    round-off in acc / q. An accumulator already inside (0, q) (an axis at rest against a
+    quantum larger than its increments) holds no quantum: the division's answer, without it."""
+    if 0.0 < acc < q:
+        return 0.0, acc
     count = math.floor(acc / q)
     r = acc - count * q
     if r < 0.0:
@@ -213,69 +216,107 @@ def quantise_dithered(x, q, remainder, last, dither):
 
 
 @numba.njit(cache=True, nogil=True)
-def triad_kernel(src, dst, rng, coef, cov, xhat, quantum, dithered, remainder, last, rng_dither):
-    """The stochastic part of one sensor triad and its quantiser, ``src`` ``(m, 3)`` (the
-    deterministic increments) -> ``dst`` ``(m, 3)`` (may be ``src``).
+def triads_kernel(dth, dv, fin_g, rng_g, coef_g, cov_g, xhat_g, q_g, dith_g, rem_g, last_g, rngd_g,
+                  fin_a, rng_a, coef_a, cov_a, xhat_a, q_a, dith_a, rem_a, last_a, rngd_a):
+    """The stochastic part of the two sensor triads and their quantisers, in place on the
+    deterministic increments ``dth`` and ``dv`` ``(m, 3)``; a triad whose ``fin_*`` is False is
+    left alone. Per triad:
 
     ``coef`` from :meth:`TriadProcess.innovations`: with the processes active each sample adds
     the innovations form's output (module docstring; ``cov`` (P00, P01, P11) and ``xhat``
     ``(3, 2)`` carried), else ``rng``'s white noise times ``coef[0]`` (numpy's draws, three a
-    sample in axis order; 0: none drawn). Then, ``quantum > 0``, the counter (``dithered``
-    False) or the dithered counter (dither angles ``quantum * rng_dither.random()``, three a
-    sample), ``remainder`` and ``last`` carried."""
-    m = src.shape[0]
-    sw = coef[0]
-    active = coef[1] > 0.0
-    phi = coef[2]
-    h0 = coef[3]
-    h1 = coef[4]
-    q0 = coef[5]
-    q1 = coef[6]
-    a0 = coef[7]
-    a1 = coef[8]
-    aqa = coef[9]
-    rr = coef[10]
-    p00 = cov[0]
-    p01 = cov[1]
-    p11 = cov[2]
-    k0 = 0.0
-    k1 = 0.0
-    ss = 0.0
+    sample in axis order; 0: none drawn). Then, ``q > 0``, the counter (``dith`` False) or the
+    dithered counter (dither angles ``q * rngd.random()``, three a sample), remainder ``rem``
+    and last dither angle ``last`` carried. Each stream is drawn in its own order, so the
+    numbers are those of the triads one after the other; side by side in one loop the two
+    triads' recursions overlap in the processor."""
+    m = dth.shape[0]
+    # gyro constants
+    act_g = fin_g and coef_g[1] > 0.0
+    wg = coef_g[0] if fin_g else 0.0
+    phg, h0g, h1g, q0g, q1g, a0g, a1g, aqg, rrg = (coef_g[2], coef_g[3], coef_g[4], coef_g[5], coef_g[6],
+                                                   coef_g[7], coef_g[8], coef_g[9], coef_g[10])
+    qg = q_g if fin_g else 0.0
+    dg = dith_g and qg > 0.0
+    g00, g01, g11 = cov_g[0], cov_g[1], cov_g[2]
+    # accelerometer constants
+    act_a = fin_a and coef_a[1] > 0.0
+    wa = coef_a[0] if fin_a else 0.0
+    pha, h0a, h1a, q0a, q1a, a0a, a1a, aqa, rra = (coef_a[2], coef_a[3], coef_a[4], coef_a[5], coef_a[6],
+                                                   coef_a[7], coef_a[8], coef_a[9], coef_a[10])
+    qa = q_a if fin_a else 0.0
+    da = dith_a and qa > 0.0
+    a00, a01, a11 = cov_a[0], cov_a[1], cov_a[2]
+    gk0 = gk1 = gss = ak0 = ak1 = ass = 0.0
     for j in range(m):
-        if active:
-            hp0 = h0 * p00 + h1 * p01
-            hp1 = h0 * p01 + h1 * p11
-            s = h0 * hp0 + h1 * hp1 + aqa + rr
-            c0 = phi * hp0 + q0 * a0
-            c1 = hp1 + q1 * a1
+        if act_g:
+            hp0 = h0g * g00 + h1g * g01
+            hp1 = h0g * g01 + h1g * g11
+            s = h0g * hp0 + h1g * hp1 + aqg + rrg
+            c0 = phg * hp0 + q0g * a0g
+            c1 = hp1 + q1g * a1g
             inv = 1.0 / s
-            k0 = c0 * inv
-            k1 = c1 * inv
-            p00 = phi * phi * p00 + q0 - k0 * c0
-            p01 = phi * p01 - k0 * c1
-            p11 = p11 + q1 - k1 * c1
-            ss = math.sqrt(s)
+            gk0 = c0 * inv
+            gk1 = c1 * inv
+            g00 = phg * phg * g00 + q0g - gk0 * c0
+            g01 = phg * g01 - gk0 * c1
+            g11 = g11 + q1g - gk1 * c1
+            gss = math.sqrt(s)
+        if act_a:
+            hp0 = h0a * a00 + h1a * a01
+            hp1 = h0a * a01 + h1a * a11
+            s = h0a * hp0 + h1a * hp1 + aqa + rra
+            c0 = pha * hp0 + q0a * a0a
+            c1 = hp1 + q1a * a1a
+            inv = 1.0 / s
+            ak0 = c0 * inv
+            ak1 = c1 * inv
+            a00 = pha * pha * a00 + q0a - ak0 * c0
+            a01 = pha * a01 - ak0 * c1
+            a11 = a11 + q1a - ak1 * c1
+            ass = math.sqrt(s)
         for c in range(3):
-            x = src[j, c]
-            if active:
-                e = ss * rng.standard_normal()
-                x = x + (h0 * xhat[c, 0] + h1 * xhat[c, 1] + e)
-                xhat[c, 0] = phi * xhat[c, 0] + k0 * e
-                xhat[c, 1] = xhat[c, 1] + k1 * e
-            elif sw > 0.0:
-                x = x + rng.standard_normal() * sw
-            if quantum > 0.0:
-                if dithered:
-                    d = quantum * rng_dither.random()
-                    dd = d - last[c]
-                    count, r = _count(remainder[c] + x + dd, quantum)
-                    x = count * quantum - dd
-                    last[c] = d
-                else:
-                    count, r = _count(remainder[c] + x, quantum)
-                    x = count * quantum
-                remainder[c] = r
-            dst[j, c] = x
-    cov[0] = p00
-    cov[1] = p01
-    cov[2] = p11
+            if fin_g:
+                x = dth[j, c]
+                if act_g:
+                    e = gss * rng_g.standard_normal()
+                    x = x + (h0g * xhat_g[c, 0] + h1g * xhat_g[c, 1] + e)
+                    xhat_g[c, 0] = phg * xhat_g[c, 0] + gk0 * e
+                    xhat_g[c, 1] = xhat_g[c, 1] + gk1 * e
+                elif wg > 0.0:
+                    x = x + rng_g.standard_normal() * wg
+                if qg > 0.0:
+                    if dg:
+                        d = qg * rngd_g.random()
+                        dd = d - last_g[c]
+                        count, r = _count(rem_g[c] + x + dd, qg)
+                        x = count * qg - dd
+                        last_g[c] = d
+                    else:
+                        count, r = _count(rem_g[c] + x, qg)
+                        x = count * qg
+                    rem_g[c] = r
+                dth[j, c] = x
+            if fin_a:
+                x = dv[j, c]
+                if act_a:
+                    e = ass * rng_a.standard_normal()
+                    x = x + (h0a * xhat_a[c, 0] + h1a * xhat_a[c, 1] + e)
+                    xhat_a[c, 0] = pha * xhat_a[c, 0] + ak0 * e
+                    xhat_a[c, 1] = xhat_a[c, 1] + ak1 * e
+                elif wa > 0.0:
+                    x = x + rng_a.standard_normal() * wa
+                if qa > 0.0:
+                    if da:
+                        d = qa * rngd_a.random()
+                        dd = d - last_a[c]
+                        count, r = _count(rem_a[c] + x + dd, qa)
+                        x = count * qa - dd
+                        last_a[c] = d
+                    else:
+                        count, r = _count(rem_a[c] + x, qa)
+                        x = count * qa
+                    rem_a[c] = r
+                dv[j, c] = x
+    cov_g[0], cov_g[1], cov_g[2] = g00, g01, g11
+    cov_a[0], cov_a[1], cov_a[2] = a00, a01, a11

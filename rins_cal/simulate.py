@@ -36,7 +36,7 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import ProcessState, TriadProcess, triad_kernel
+from .processes import ProcessState, TriadProcess, triads_kernel
 from .thermal_paper import PaperThermal
 from .config import InputError
 from . import earth
@@ -318,7 +318,7 @@ def _segment_coefficients(timeline: Timeline, vecs_b: np.ndarray):
 
 @dataclass
 class _Triad:
-    """One sensor triad's stochastic part for :func:`rins_cal.processes.triad_kernel`."""
+    """One sensor triad's stochastic part for :func:`rins_cal.processes.triads_kernel`."""
 
     proc: TriadProcess
     state: ProcessState
@@ -331,13 +331,20 @@ class _Triad:
 
     @property
     def finishes(self) -> bool:
-        """Whether triad_kernel finishes this triad (processes or a quantiser)."""
+        """Whether triads_kernel finishes this triad (processes or a quantiser)."""
         return self.proc.active or self.proc.quantum > 0
 
-    def finish(self, out):
+    @property
+    def args(self) -> tuple:
         st = self.state
-        triad_kernel(out, out, self.rng, self.coef, st.cov, st.xhat, self.proc.quantum, self.dithered,
-                     st.remainder, st.dither, self.rng_dither)
+        return (self.finishes, self.rng, self.coef, st.cov, st.xhat, self.proc.quantum, self.dithered,
+                st.remainder, st.dither, self.rng_dither)
+
+
+def _finish(gyro: _Triad, accel: _Triad, dth, dv):
+    """The noise, processes and quantisers of the triads that have them, in one compiled loop
+    (the two triads' recursions overlap in the processor)."""
+    triads_kernel(dth, dv, *gyro.args, *accel.args)
 
 
 @functools.lru_cache(maxsize=8)
@@ -640,7 +647,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         triads.append(_Triad(proc, st, proc.innovations(white), rng_w, quantiser == "dithered",
                              run_rng(scenario.seed, run, STREAMS[f"{name}_dither"]), st.gm.copy(),
                              st.remainder.copy()))
-    # a triad with processes or a quantiser is finished by triad_kernel (its white noise too);
+    # a triad with processes or a quantiser is finished by triads_kernel (its white noise too);
     # the main kernels then draw none for it
     if triads[0].finishes:
         sg = 0.0
@@ -695,7 +702,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     # the side work (noise, processes, quantisers, encoder, time stamps) draws from its own
     # streams, each in order by one thread, so running it on a second thread beside the main
     # kernel cannot change a number: threads=1 gives the same data
-    finish = [(tr, out) for tr, out in zip(triads, (dth, dvo)) if tr.finishes]
+    finish = any(tr.finishes for tr in triads)
     busy = bool(finish) or encoder is not None or tstate is not None
     pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
     if busy and not general:
@@ -771,7 +778,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         # this step's noise, processes and quantisers on the second thread, while the main
         # thread drops the lost rows of the step before and goes on to the next step's ideal
         # increments
-        side += [pool.submit(tr.finish, out[sl]) for tr, out in finish]
+        if finish:
+            side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
         for f in pending:
             f.result()
         if compactor is not None and k0 > 0:
