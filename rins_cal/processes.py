@@ -248,6 +248,8 @@ def triads_kernel(dth, dv, fin_g, rng_g, coef_g, cov_g, xhat_g, q_g, dith_g, rem
     da = dith_a and qa > 0.0
     a00, a01, a11 = cov_a[0], cov_a[1], cov_a[2]
     gk0 = gk1 = gss = ak0 = ak1 = ass = 0.0
+    # the two triads' steps are written out one after the other, not shared through a helper:
+    # compiled helpers taking the state arrays made this loop four times slower (measured)
     for j in range(m):
         if act_g:
             hp0 = h0g * g00 + h1g * g01
