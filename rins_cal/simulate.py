@@ -707,7 +707,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
     if busy and not general:
         chunk = min(chunk, PIPELINE_STEP)
-    pending, prev_m = [], 0
+    pending = []
     compactor = None
     if tstate is not None and timing.drop_rate > 0:
         compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
@@ -729,8 +729,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 timeline.rate, enc_off, turntable.encoder_noise, rng_enc,
                 2 * math.pi / max(turntable.encoder_counts, 1) if turntable.encoder_counts else 0.0,
                 turntable.encoder_counts, encoder[sl], enc_state))
-        if tstate is not None:          # cheap: here, so the second thread carries the heavier part
-            _timing_chunk(tstate, k0, m, t_stamp[sl], keep[sl])
+        if tstate is not None:
+            side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
         if general:
             cap = node_capacity(m, k0 * dt, (k0 + m) * dt, boundaries)
             nodes_t, nodes_w, nodes_seg, nodes_ph, arrs_all, vec_all = bufs.get(cap)
@@ -775,22 +775,20 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                         q[sl], lab[sl], turn[sl], seg_labels, seg_turn, axes, seg_state)
         if paper is not None:
             dth[sl] += paper.increments(q[sl])
-        # this step's noise, processes and quantisers on the second thread, while the main
-        # thread drops the lost rows of the step before and goes on to the next step's ideal
-        # increments
+        # this step's noise, processes and quantisers on the second thread, then its lost rows,
+        # while the main thread goes on to the next step's ideal increments (the ideal
+        # increments are the heavier half)
         if finish:
             side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
+        if compactor is not None:
+            side.append(pool.submit(compactor.run, k0, m))
         for f in pending:
             f.result()
-        if compactor is not None and k0 > 0:
-            compactor.run(k0 - prev_m, prev_m)
         if progress is not None and k0 > 0:
             progress(k0, n)
-        pending, prev_m = side, m
+        pending = side
     for f in pending:
         f.result()
-    if compactor is not None:
-        compactor.run(n - prev_m, prev_m)
     if progress is not None:
         progress(n, n)
     pool.shutdown()
