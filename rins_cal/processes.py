@@ -20,16 +20,50 @@ time reversibility of the stationary process it weighs them equally) plus a resi
 ``I_k = h (b_k + b_{k+1}) / 2 + e_k``, ``Var(e_k) = K^2 h^3 / 12`` (the Brownian bridge);
 it starts at zero (the turn-on bias is the constant bias).
 
-The residuals e_k are white and independent of the white noise of the same sensor, so the
-simulator folds them into that white noise (one normal draw a sample and axis, of variance
-``arw^2 h + Var(e_gm) + Var(e_rrw)``): the realisation is exact at the cost of one normal
-per process, axis and sample. With every process off the white noise is what it was.
+The residuals e_k are white and independent of the white noise of the same sensor.
 
-**Quantisation** is pulse counting: the true increment is added to an accumulator, the
-whole number of quanta in it is output and the remainder carried to the next sample. The
-accumulator starts at a uniform draw in [0, q) (the instrument's phase at turn-on). For any
-window of samples the sum of the outputs differs from the sum of the true increments by the
-difference of two remainders, so by less than one quantum, whatever the increments' size.
+**What the simulator draws: the innovations form.** Only the sum of the three terms is
+observed, one number a sample and axis: y_k = I_gm,k + I_rrw,k + v_k (v_k the white noise,
+of variance ``R = arw^2 h + Var(e_gm) + Var(e_rrw)``). With the state x_k = (b_gm, b_rrw)
+of one axis, ``x_{k+1} = F x_k + w_k`` (F = diag(phi, 1), Q = diag(s_gm^2, s_rw^2)) and
+``y_k = H x_k + A w_k + v_k`` (A = (w_gm, w_rrw), H = A (I + F)), the output sequence is a
+Gaussian process whose law is that of the Kalman filter's innovations:
+
+    S_k = H P_k H^T + A Q A^T + R,           K_k = (F P_k H^T + Q A^T) / S_k,
+    y_k = H xh_k + sqrt(S_k) z_k,            xh_{k+1} = F xh_k + K_k sqrt(S_k) z_k,
+    P_{k+1} = F P_k F^T + Q - K_k S_k K_k^T,
+
+z_k standard normal. Started from the known turn-on state (xh_0 = (b_gm,0, 0), P_0 = 0, the
+Gauss-Markov start drawn stationary) this is the *exact* joint law of the outputs given that
+state, at the cost of one normal a sample and axis (the white noise's own) instead of three:
+P, K and S are deterministic and common to the three axes (isotropic processes), so the
+recursion costs a few multiplications a sample. What is not realised is the hidden bias
+itself, which no output of the instrument shows either. With every process off, S_k = R and
+K_k = 0: the white noise is what it was.
+
+**Quantisation** is pulse counting (``quantiser = "counter"``): the true increment is added
+to an accumulator, the whole number of quanta in it is output and the remainder carried to
+the next sample. The accumulator starts at a uniform draw in [0, q) (the instrument's phase
+at turn-on). For any window of samples the sum of the outputs differs from the sum of the
+true increments by the difference of two remainders, so by less than one quantum, whatever
+the increments' size. At rest an axis with (almost) no rate keeps its remainder frozen for a
+whole stop: the accumulated error is not white.
+
+``quantiser = "dithered"``: a dithered RLG with the dither subtracted (the mechanical dither's
+angle is known from its pick-off). The counter counts the true increment plus the change of
+the dither angle d_k, and the output is the count minus that change:
+
+    acc = r_{k-1} + x_k + (d_k - d_{k-1}),   n_k = floor(acc / q),   r_k = acc - n_k q,
+    y_k = n_k q - (d_k - d_{k-1}),
+
+with d_k = q u_k, u_k uniform on [0, 1) fresh every sample (a dither amplitude of hundreds
+of quanta, incommensurate with the sampling, leaves a phase uniform modulo one quantum).
+The summed output's error is again r_0 - r_k, but r_k is now uniform and independent from
+sample to sample: the accumulated error is the white, uniform, variance q^2/12 sequence the
+linear engine's quantisation row models (:mod:`rins_cal.linear.process`), offset by the
+turn-on phase r_0 - q/2 (a constant attitude / velocity offset at the first sample,
+variance q^2/12, of the kind of an initial-attitude error). Sums over any window stay
+within one quantum of the true sums, as for the counter; the outputs are not whole quanta.
 """
 from __future__ import annotations
 
@@ -41,7 +75,10 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "process_kernel"]
+           "quantise", "quantise_dithered", "triads_kernel", "QUANTISERS"]
+
+#: the quantiser models (``[errors] gyro_quantiser`` / ``accel_quantiser``)
+QUANTISERS = ("counter", "dithered")
 
 
 def _gm_residual_factor(x: float) -> float:
@@ -101,8 +138,19 @@ class TriadProcess:
 
     @property
     def residual_variance(self) -> float:
-        """Variance of the integral residuals, folded into the white noise."""
+        """Variance of the integral residuals (part of the white noise's variance R)."""
         return self.gm[3] + self.rrw[3]
+
+    def innovations(self, white_sigma: float) -> np.ndarray:
+        """The constants of :func:`triads_kernel` for white noise of 1-sigma ``white_sigma``
+        a sample: (white sigma, active, phi, H0, H1, Q0, Q1, A0, A1, A Q A^T, R) with R the
+        white variance plus the integral residuals (module docstring)."""
+        phi, s_gm, w_gm, _ = self.gm
+        _, s_rw, w_rw, _ = self.rrw
+        q0, q1 = s_gm * s_gm, s_rw * s_rw
+        r = white_sigma * white_sigma + self.residual_variance
+        return np.array([white_sigma, 1.0 if self.active else 0.0, phi, w_gm * (1.0 + phi), 2.0 * w_rw,
+                         q0, q1, w_gm, w_rw, w_gm * w_gm * q0 + w_rw * w_rw * q1, r])
 
 
 @dataclass
@@ -112,33 +160,32 @@ class ProcessState:
     gm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rrw: np.ndarray = field(default_factory=lambda: np.zeros(3))
     remainder: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: the innovations form's predicted state (3 axes x (Gauss-Markov, random walk)) and its
+    #: error covariance (P00, P01, P11), common to the axes; the dither angle of the last sample
+    xhat: np.ndarray = field(default_factory=lambda: np.zeros((3, 2)))
+    cov: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dither: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def to_dict(self) -> dict:
         return {"gm": self.gm.tolist(), "rrw": self.rrw.tolist(), "remainder": self.remainder.tolist()}
 
 
-@numba.njit(cache=True, nogil=True)
-def process_kernel(out, rng_gm, phi, s_gm, w_gm, rng_rw, s_rw, w_rw, b_gm, b_rw):
-    """Add the integrals of the Gauss-Markov and random-walk biases over each sample to
-    ``out`` ``(m, 3)`` in place, advancing the states ``b_gm``, ``b_rw`` ``(3,)``. A process
-    whose innovation sigma is 0 draws nothing (its stream is left untouched)."""
-    m = out.shape[0]
-    do_gm = s_gm > 0.0
-    do_rw = s_rw > 0.0
-    for j in range(m):
-        for c in range(3):
-            acc = 0.0
-            if do_gm:
-                b0 = b_gm[c]
-                b1 = phi * b0 + s_gm * rng_gm.standard_normal()
-                acc += w_gm * (b0 + b1)
-                b_gm[c] = b1
-            if do_rw:
-                b0 = b_rw[c]
-                b1 = b0 + s_rw * rng_rw.standard_normal()
-                acc += w_rw * (b0 + b1)
-                b_rw[c] = b1
-            out[j, c] += acc
+@numba.njit(cache=True, nogil=True, inline="always")
+def _count(acc, q):
+    """(whole quanta in ``acc``, remainder in [0, q)), the remainder kept in range against
+    round-off in acc / q. An accumulator already inside (0, q) (an axis at rest against a
+    quantum larger than its increments) holds no quantum: the division's answer, without it."""
+    if 0.0 < acc < q:
+        return 0.0, acc
+    count = math.floor(acc / q)
+    r = acc - count * q
+    if r < 0.0:
+        count -= 1.0
+        r = acc - count * q
+    elif r >= q:
+        count += 1.0
+        r = acc - count * q
+    return count, r
 
 
 @numba.njit(cache=True, nogil=True)
@@ -148,18 +195,130 @@ def quantise(x, q, remainder):
     m = x.shape[0]
     for j in range(m):
         for c in range(3):
-            acc = remainder[c] + x[j, c]
-            count = math.floor(acc / q)
-            out = count * q
-            r = acc - out
-            # keep the remainder in [0, q) against round-off in acc / q
-            if r < 0.0:
-                count -= 1.0
-                out = count * q
-                r = acc - out
-            elif r >= q:
-                count += 1.0
-                out = count * q
-                r = acc - out
-            x[j, c] = out
+            count, r = _count(remainder[c] + x[j, c], q)
+            x[j, c] = count * q
             remainder[c] = r
+
+
+@numba.njit(cache=True, nogil=True)
+def quantise_dithered(x, q, remainder, last, dither):
+    """The dithered counter in place (module docstring): ``x`` ``(m, 3)`` true increments,
+    ``dither`` ``(m, 3)`` the dither angles d_k in [0, q) (modulo one quantum), ``last``
+    ``(3,)`` the previous sample's dither angle and ``remainder`` ``(3,)``, carried in and out."""
+    m = x.shape[0]
+    for j in range(m):
+        for c in range(3):
+            dd = dither[j, c] - last[c]
+            count, r = _count(remainder[c] + x[j, c] + dd, q)
+            x[j, c] = count * q - dd
+            remainder[c] = r
+            last[c] = dither[j, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def triads_kernel(dth, dv, fin_g, rng_g, coef_g, cov_g, xhat_g, q_g, dith_g, rem_g, last_g, rngd_g,
+                  fin_a, rng_a, coef_a, cov_a, xhat_a, q_a, dith_a, rem_a, last_a, rngd_a):
+    """The stochastic part of the two sensor triads and their quantisers, in place on the
+    deterministic increments ``dth`` and ``dv`` ``(m, 3)``; a triad whose ``fin_*`` is False is
+    left alone. Per triad:
+
+    ``coef`` from :meth:`TriadProcess.innovations`: with the processes active each sample adds
+    the innovations form's output (module docstring; ``cov`` (P00, P01, P11) and ``xhat``
+    ``(3, 2)`` carried), else ``rng``'s white noise times ``coef[0]`` (numpy's draws, three a
+    sample in axis order; 0: none drawn). Then, ``q > 0``, the counter (``dith`` False) or the
+    dithered counter (dither angles ``q * rngd.random()``, three a sample), remainder ``rem``
+    and last dither angle ``last`` carried. Each stream is drawn in its own order, so the
+    numbers are those of the triads one after the other; side by side in one loop the two
+    triads' recursions overlap in the processor."""
+    m = dth.shape[0]
+    # gyro constants
+    act_g = fin_g and coef_g[1] > 0.0
+    wg = coef_g[0] if fin_g else 0.0
+    phg, h0g, h1g, q0g, q1g, a0g, a1g, aqg, rrg = (coef_g[2], coef_g[3], coef_g[4], coef_g[5], coef_g[6],
+                                                   coef_g[7], coef_g[8], coef_g[9], coef_g[10])
+    qg = q_g if fin_g else 0.0
+    dg = dith_g and qg > 0.0
+    g00, g01, g11 = cov_g[0], cov_g[1], cov_g[2]
+    # accelerometer constants
+    act_a = fin_a and coef_a[1] > 0.0
+    wa = coef_a[0] if fin_a else 0.0
+    pha, h0a, h1a, q0a, q1a, a0a, a1a, aqa, rra = (coef_a[2], coef_a[3], coef_a[4], coef_a[5], coef_a[6],
+                                                   coef_a[7], coef_a[8], coef_a[9], coef_a[10])
+    qa = q_a if fin_a else 0.0
+    da = dith_a and qa > 0.0
+    a00, a01, a11 = cov_a[0], cov_a[1], cov_a[2]
+    gk0 = gk1 = gss = ak0 = ak1 = ass = 0.0
+    # the two triads' steps are written out one after the other, not shared through a helper:
+    # compiled helpers taking the state arrays made this loop four times slower (measured)
+    for j in range(m):
+        if act_g:
+            hp0 = h0g * g00 + h1g * g01
+            hp1 = h0g * g01 + h1g * g11
+            s = h0g * hp0 + h1g * hp1 + aqg + rrg
+            c0 = phg * hp0 + q0g * a0g
+            c1 = hp1 + q1g * a1g
+            inv = 1.0 / s
+            gk0 = c0 * inv
+            gk1 = c1 * inv
+            g00 = phg * phg * g00 + q0g - gk0 * c0
+            g01 = phg * g01 - gk0 * c1
+            g11 = g11 + q1g - gk1 * c1
+            gss = math.sqrt(s)
+        if act_a:
+            hp0 = h0a * a00 + h1a * a01
+            hp1 = h0a * a01 + h1a * a11
+            s = h0a * hp0 + h1a * hp1 + aqa + rra
+            c0 = pha * hp0 + q0a * a0a
+            c1 = hp1 + q1a * a1a
+            inv = 1.0 / s
+            ak0 = c0 * inv
+            ak1 = c1 * inv
+            a00 = pha * pha * a00 + q0a - ak0 * c0
+            a01 = pha * a01 - ak0 * c1
+            a11 = a11 + q1a - ak1 * c1
+            ass = math.sqrt(s)
+        for c in range(3):
+            if fin_g:
+                x = dth[j, c]
+                if act_g:
+                    e = gss * rng_g.standard_normal()
+                    x = x + (h0g * xhat_g[c, 0] + h1g * xhat_g[c, 1] + e)
+                    xhat_g[c, 0] = phg * xhat_g[c, 0] + gk0 * e
+                    xhat_g[c, 1] = xhat_g[c, 1] + gk1 * e
+                elif wg > 0.0:
+                    x = x + rng_g.standard_normal() * wg
+                if qg > 0.0:
+                    if dg:
+                        d = qg * rngd_g.random()
+                        dd = d - last_g[c]
+                        count, r = _count(rem_g[c] + x + dd, qg)
+                        x = count * qg - dd
+                        last_g[c] = d
+                    else:
+                        count, r = _count(rem_g[c] + x, qg)
+                        x = count * qg
+                    rem_g[c] = r
+                dth[j, c] = x
+            if fin_a:
+                x = dv[j, c]
+                if act_a:
+                    e = ass * rng_a.standard_normal()
+                    x = x + (h0a * xhat_a[c, 0] + h1a * xhat_a[c, 1] + e)
+                    xhat_a[c, 0] = pha * xhat_a[c, 0] + ak0 * e
+                    xhat_a[c, 1] = xhat_a[c, 1] + ak1 * e
+                elif wa > 0.0:
+                    x = x + rng_a.standard_normal() * wa
+                if qa > 0.0:
+                    if da:
+                        d = qa * rngd_a.random()
+                        dd = d - last_a[c]
+                        count, r = _count(rem_a[c] + x + dd, qa)
+                        x = count * qa - dd
+                        last_a[c] = d
+                    else:
+                        count, r = _count(rem_a[c] + x, qa)
+                        x = count * qa
+                    rem_a[c] = r
+                dv[j, c] = x
+    cov_g[0], cov_g[1], cov_g[2] = g00, g01, g11
+    cov_a[0], cov_a[1], cov_a[2] = a00, a01, a11
