@@ -45,14 +45,16 @@ compile time).
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
 
 from . import earth
+from .rotation import mat_to_quat
 
 __all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
-           "errors_kernel", "moored_nodes_kernel", "PHASOR_BLOCK"]
+           "errors_kernel", "quadrature_kernel", "QuadraturePath", "PHASOR_BLOCK"]
 
 GL_X = np.array([-math.sqrt(0.6), 0.0, math.sqrt(0.6)])
 GL_W = np.array([5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0])
@@ -137,44 +139,60 @@ def nodes_kernel(k0, m, dt, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t, gl
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle):
-    """(theta, theta') of the turn of segment ``seg`` at time t (0, 0 in a stop)."""
-    if kinds[seg] == 0:
-        return 0.0, 0.0
-    tau = t - t0s[seg]
-    p = prof_idx[seg]
-    if p < 0:
-        return rates[seg] * tau, rates[seg]
-    if tau >= prof_dur[p]:
-        return prof_angle[p], 0.0
-    x = tau - ph_t[ph]
-    c0 = ph_c[ph, 0]
-    c1 = ph_c[ph, 1]
-    c2 = ph_c[ph, 2]
-    c3 = ph_c[ph, 3]
-    return c0 + x * (c1 + x * (c2 + x * c3)), c1 + x * (2.0 * c2 + 3.0 * x * c3)
+def _turn_angle(kind, p, tau, rate, dur, angle, tph, c0, c1, c2, c3):
+    """(theta, theta') at ``tau`` into a segment: 0 in a stop (kind 0), ``rate tau`` at a
+    constant rate (p < 0), the phase polynomial ``c`` from ``tph`` in a ramped turn, the turn's
+    angle after its profile ends (``tau >= dur``). Scalars only."""
+    th = 0.0
+    dth = 0.0
+    if kind != 0:
+        if p < 0:
+            th = rate * tau
+            dth = rate
+        elif tau >= dur:
+            th = angle
+        else:
+            x = tau - tph
+            th = c0 + x * (c1 + x * (c2 + x * c3))
+            dth = c1 + x * (2.0 * c2 + 3.0 * x * c3)
+    return th, dth
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _quat(m, q):
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd)."""
+def _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle):
+    """(theta, theta') of the turn of segment ``seg`` at time t (0, 0 in a stop). The arrays
+    are read in one straight block (numba then pairs and drops their reference counts)."""
+    p = prof_idx[seg]
+    pp = max(p, 0)
+    q = max(ph, 0)
+    return _turn_angle(kinds[seg], p, t - t0s[seg], rates[seg], prof_dur[pp], prof_angle[pp], ph_t[q],
+                       ph_c[q, 0], ph_c[q, 1], ph_c[q, 2], ph_c[q, 3])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _quat(m, qa, j):
+    """``qa[j]``: the unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd)."""
     tr = m[0, 0] + m[1, 1] + m[2, 2]
     if tr >= m[0, 0] and tr >= m[1, 1] and tr >= m[2, 2]:
         s = math.sqrt(1.0 + tr) * 2.0
-        q[0] = 0.25 * s; q[1] = (m[2, 1] - m[1, 2]) / s; q[2] = (m[0, 2] - m[2, 0]) / s; q[3] = (m[1, 0] - m[0, 1]) / s
+        qa[j, 0] = 0.25 * s; qa[j, 1] = (m[2, 1] - m[1, 2]) / s
+        qa[j, 2] = (m[0, 2] - m[2, 0]) / s; qa[j, 3] = (m[1, 0] - m[0, 1]) / s
     elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
         s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
-        q[0] = (m[2, 1] - m[1, 2]) / s; q[1] = 0.25 * s; q[2] = (m[0, 1] + m[1, 0]) / s; q[3] = (m[0, 2] + m[2, 0]) / s
+        qa[j, 0] = (m[2, 1] - m[1, 2]) / s; qa[j, 1] = 0.25 * s
+        qa[j, 2] = (m[0, 1] + m[1, 0]) / s; qa[j, 3] = (m[0, 2] + m[2, 0]) / s
     elif m[1, 1] >= m[2, 2]:
         s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
-        q[0] = (m[0, 2] - m[2, 0]) / s; q[1] = (m[0, 1] + m[1, 0]) / s; q[2] = 0.25 * s; q[3] = (m[1, 2] + m[2, 1]) / s
+        qa[j, 0] = (m[0, 2] - m[2, 0]) / s; qa[j, 1] = (m[0, 1] + m[1, 0]) / s
+        qa[j, 2] = 0.25 * s; qa[j, 3] = (m[1, 2] + m[2, 1]) / s
     else:
         s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
-        q[0] = (m[1, 0] - m[0, 1]) / s; q[1] = (m[0, 2] + m[2, 0]) / s; q[2] = (m[1, 2] + m[2, 1]) / s; q[3] = 0.25 * s
-    sg = -1.0 if q[0] < 0 else 1.0
-    nrm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        qa[j, 0] = (m[1, 0] - m[0, 1]) / s; qa[j, 1] = (m[0, 2] + m[2, 0]) / s
+        qa[j, 2] = (m[1, 2] + m[2, 1]) / s; qa[j, 3] = 0.25 * s
+    sg = -1.0 if qa[j, 0] < 0 else 1.0
+    nrm = math.sqrt(qa[j, 0] * qa[j, 0] + qa[j, 1] * qa[j, 1] + qa[j, 2] * qa[j, 2] + qa[j, 3] * qa[j, 3])
     for i in range(4):
-        q[i] *= sg / nrm
+        qa[j, i] *= sg / nrm
 
 
 # WGS-84 constants of rins_cal.earth, as plain floats for the kernels
@@ -185,6 +203,84 @@ _M = earth._M
 _RATE = earth.RATE
 _GE = earth.GAMMA_E
 _KS = earth.K_SOMIGLIANA
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _vectors_of(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, i, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
+                out, o):
+    """:func:`base_vectors_kernel` for the base state ``b_*[i]`` into ``out[o]``."""
+    w0 = b_w[i, 0]
+    w1 = b_w[i, 1]
+    w2 = b_w[i, 2]
+    r0 = lever[0]
+    r1 = lever[1]
+    r2 = lever[2]
+    wr0 = w1 * r2 - w2 * r1
+    wr1 = w2 * r0 - w0 * r2
+    wr2 = w0 * r1 - w1 * r0
+    l0 = b_dw[i, 1] * r2 - b_dw[i, 2] * r1 + w1 * wr2 - w2 * wr1
+    l1 = b_dw[i, 2] * r0 - b_dw[i, 0] * r2 + w2 * wr0 - w0 * wr2
+    l2 = b_dw[i, 0] * r1 - b_dw[i, 1] * r0 + w0 * wr1 - w1 * wr0
+    pE = b_pos[i, 0] + b_mat[i, 0, 0] * r0 + b_mat[i, 0, 1] * r1 + b_mat[i, 0, 2] * r2
+    pN = b_pos[i, 1] + b_mat[i, 1, 0] * r0 + b_mat[i, 1, 1] * r1 + b_mat[i, 1, 2] * r2
+    pU = b_pos[i, 2] + b_mat[i, 2, 0] * r0 + b_mat[i, 2, 1] * r1 + b_mat[i, 2, 2] * r2
+    vE = b_vel[i, 0] + b_mat[i, 0, 0] * wr0 + b_mat[i, 0, 1] * wr1 + b_mat[i, 0, 2] * wr2
+    vN = b_vel[i, 1] + b_mat[i, 1, 0] * wr0 + b_mat[i, 1, 1] * wr1 + b_mat[i, 1, 2] * wr2
+    vU = b_vel[i, 2] + b_mat[i, 2, 0] * wr0 + b_mat[i, 2, 1] * wr1 + b_mat[i, 2, 2] * wr2
+    aE = b_acc[i, 0] + b_mat[i, 0, 0] * l0 + b_mat[i, 0, 1] * l1 + b_mat[i, 0, 2] * l2
+    aN = b_acc[i, 1] + b_mat[i, 1, 0] * l0 + b_mat[i, 1, 1] * l1 + b_mat[i, 1, 2] * l2
+    aU = b_acc[i, 2] + b_mat[i, 2, 0] * l0 + b_mat[i, 2, 1] * l1 + b_mat[i, 2, 2] * l2
+    im0 = 1.0 / m0                  # loop-invariant: computed once a kernel call
+    in0 = 1.0 / n0c0
+    d = pN * im0
+    h = h0 + pU
+    lat_d = vN * im0
+    lat_dd = aN * im0
+    lon_d = vE * in0
+    lon_dd = aE * in0
+    if abs(d) < 1e-3:
+        d2 = d * d
+        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
+        sl = sin0 * cd + cos0 * sd
+        cl = cos0 * cd - sin0 * sd
+    else:
+        sl = math.sin(lat0 + d)
+        cl = math.cos(lat0 + d)
+    s2 = sl * sl
+    wq = 1.0 - _E2 * s2
+    rs = 1.0 / math.sqrt(wq)
+    rs3 = rs * rs * rs
+    rn = _A * rs
+    rm = _A * (1.0 - _E2) * rs3
+    drn = _A * _E2 * sl * cl * rs3
+    drm = 3.0 * _A * (1.0 - _E2) * _E2 * sl * cl * rs3 * rs * rs
+    ve = lon_d * (rn + h) * cl
+    vn = lat_d * (rm + h)
+    dve = lon_dd * (rn + h) * cl + lon_d * (drn * lat_d + vU) * cl - lon_d * (rn + h) * sl * lat_d
+    dvn = lat_dd * (rm + h) + lat_d * (drm * lat_d + vU)
+    dvu = aU
+    g = _GE * (1.0 + _KS * s2) * rs * (1.0 - 2.0 / _A * (1.0 + _F + _M - 2.0 * _F * s2) * h
+                                          + 3.0 / (_A * _A) * h * h)
+    wie1 = _RATE * cl
+    wie2 = _RATE * sl
+    wen0 = -lat_d
+    wen1 = lon_d * cl
+    wen2 = lon_d * sl
+    c0 = wen0
+    c1 = 2.0 * wie1 + wen1
+    c2 = 2.0 * wie2 + wen2
+    fE = dve + c1 * vU - c2 * vn
+    fN = dvn + c2 * ve - c0 * vU
+    fU = dvu + c0 * vn - c1 * ve + g
+    wi0 = wen0
+    wi1 = wie1 + wen1
+    wi2 = wie2 + wen2
+    for a in range(3):
+        out[o, 0, a] = b_mat[i, 0, a] * wi0 + b_mat[i, 1, a] * wi1 + b_mat[i, 2, a] * wi2 + b_w[i, a]
+        out[o, 1, a] = b_mat[i, 0, a] * fE + b_mat[i, 1, a] * fN + b_mat[i, 2, a] * fU
+        out[o, 2, a] = b_mat[i, 0, a] * field_n[0] + b_mat[i, 1, a] * field_n[1] + b_mat[i, 2, a] * field_n[2]
+        out[o, 3, a] = -b_mat[i, 2, a]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -209,76 +305,8 @@ def base_vectors_kernel(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, lever, lat0, sin0
     round-off below 1e-3 rad, 6 km; beyond, libm). Each node is independent: the result
     does not depend on how the nodes are split between threads."""
     for i in range(b_mat.shape[0]):
-        w0 = b_w[i, 0]
-        w1 = b_w[i, 1]
-        w2 = b_w[i, 2]
-        r0 = lever[0]
-        r1 = lever[1]
-        r2 = lever[2]
-        wr0 = w1 * r2 - w2 * r1
-        wr1 = w2 * r0 - w0 * r2
-        wr2 = w0 * r1 - w1 * r0
-        l0 = b_dw[i, 1] * r2 - b_dw[i, 2] * r1 + w1 * wr2 - w2 * wr1
-        l1 = b_dw[i, 2] * r0 - b_dw[i, 0] * r2 + w2 * wr0 - w0 * wr2
-        l2 = b_dw[i, 0] * r1 - b_dw[i, 1] * r0 + w0 * wr1 - w1 * wr0
-        pE = b_pos[i, 0] + b_mat[i, 0, 0] * r0 + b_mat[i, 0, 1] * r1 + b_mat[i, 0, 2] * r2
-        pN = b_pos[i, 1] + b_mat[i, 1, 0] * r0 + b_mat[i, 1, 1] * r1 + b_mat[i, 1, 2] * r2
-        pU = b_pos[i, 2] + b_mat[i, 2, 0] * r0 + b_mat[i, 2, 1] * r1 + b_mat[i, 2, 2] * r2
-        vE = b_vel[i, 0] + b_mat[i, 0, 0] * wr0 + b_mat[i, 0, 1] * wr1 + b_mat[i, 0, 2] * wr2
-        vN = b_vel[i, 1] + b_mat[i, 1, 0] * wr0 + b_mat[i, 1, 1] * wr1 + b_mat[i, 1, 2] * wr2
-        vU = b_vel[i, 2] + b_mat[i, 2, 0] * wr0 + b_mat[i, 2, 1] * wr1 + b_mat[i, 2, 2] * wr2
-        aE = b_acc[i, 0] + b_mat[i, 0, 0] * l0 + b_mat[i, 0, 1] * l1 + b_mat[i, 0, 2] * l2
-        aN = b_acc[i, 1] + b_mat[i, 1, 0] * l0 + b_mat[i, 1, 1] * l1 + b_mat[i, 1, 2] * l2
-        aU = b_acc[i, 2] + b_mat[i, 2, 0] * l0 + b_mat[i, 2, 1] * l1 + b_mat[i, 2, 2] * l2
-        d = pN / m0
-        h = h0 + pU
-        lat_d = vN / m0
-        lat_dd = aN / m0
-        lon_d = vE / n0c0
-        lon_dd = aE / n0c0
-        if abs(d) < 1e-3:
-            d2 = d * d
-            sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
-            cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
-            sl = sin0 * cd + cos0 * sd
-            cl = cos0 * cd - sin0 * sd
-        else:
-            sl = math.sin(lat0 + d)
-            cl = math.cos(lat0 + d)
-        s2 = sl * sl
-        wq = 1.0 - _E2 * s2
-        rs = 1.0 / math.sqrt(wq)
-        rs3 = rs * rs * rs
-        rn = _A * rs
-        rm = _A * (1.0 - _E2) * rs3
-        drn = _A * _E2 * sl * cl * rs3
-        drm = 3.0 * _A * (1.0 - _E2) * _E2 * sl * cl * rs3 * rs * rs
-        ve = lon_d * (rn + h) * cl
-        vn = lat_d * (rm + h)
-        dve = lon_dd * (rn + h) * cl + lon_d * (drn * lat_d + vU) * cl - lon_d * (rn + h) * sl * lat_d
-        dvn = lat_dd * (rm + h) + lat_d * (drm * lat_d + vU)
-        dvu = aU
-        g = _GE * (1.0 + _KS * s2) * rs * (1.0 - 2.0 / _A * (1.0 + _F + _M - 2.0 * _F * s2) * h
-                                              + 3.0 / (_A * _A) * h * h)
-        wie1 = _RATE * cl
-        wie2 = _RATE * sl
-        wen0 = -lat_d
-        wen1 = lon_d * cl
-        wen2 = lon_d * sl
-        c0 = wen0
-        c1 = 2.0 * wie1 + wen1
-        c2 = 2.0 * wie2 + wen2
-        fE = dve + c1 * vU - c2 * vn
-        fN = dvn + c2 * ve - c0 * vU
-        fU = dvu + c0 * vn - c1 * ve + g
-        wi0 = wen0
-        wi1 = wie1 + wen1
-        wi2 = wie2 + wen2
-        for a in range(3):
-            out[i, 0, a] = b_mat[i, 0, a] * wi0 + b_mat[i, 1, a] * wi1 + b_mat[i, 2, a] * wi2 + b_w[i, a]
-            out[i, 1, a] = b_mat[i, 0, a] * fE + b_mat[i, 1, a] * fN + b_mat[i, 2, a] * fU
-            out[i, 2, a] = b_mat[i, 0, a] * field_n[0] + b_mat[i, 1, a] * field_n[1] + b_mat[i, 2, a] * field_n[2]
-            out[i, 3, a] = -b_mat[i, 2, a]
+        _vectors_of(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, i, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
+                    out, i)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -370,7 +398,7 @@ def ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg
         for a in range(3):
             for cc in range(3):
                 mat_ns[a, cc] = e_mat[j, a, 0] * mat_bs[0, cc] + e_mat[j, a, 1] * mat_bs[1, cc] + e_mat[j, a, 2] * mat_bs[2, cc]
-        _quat(mat_ns, q_out[j])
+        _quat(mat_ns, q_out, j)
         lab_out[j] = seg_labels[seg] if seg == seg_first[j] else -1
         turn_out[j] = seg_turn[seg]
 
@@ -427,29 +455,35 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _sincos(x):
-    """(sin x, cos x): Taylor series to x^17 / x^16 for |x| <= 0.8 (truncation below 1e-19
-    relative; Horner round-off of an ulp or two), libm beyond. The roll, pitch and yaw of a
-    moored ship stay within 30 deg."""
+    """(sin x, cos x): Taylor series to x^7 / x^8 for |x| <= 0.01 (truncation below 3e-22
+    relative: an arcsecond wobble), to x^17 / x^16 for |x| <= 0.8 (below 1e-19; Horner
+    round-off of an ulp or two), libm beyond. The roll, pitch and yaw of a moored ship stay
+    within 30 deg."""
     if abs(x) > 0.8:
         return math.sin(x), math.cos(x)
     z = x * x
+    if abs(x) <= 0.01:
+        return (x * (1.0 - z * (1.0 / 6.0) * (1.0 - z * (1.0 / 20.0) * (1.0 - z * (1.0 / 42.0)))),
+                1.0 - z * (1.0 / 2.0) * (1.0 - z * (1.0 / 12.0) * (1.0 - z * (1.0 / 30.0) * (1.0 - z * (1.0 / 56.0)))))
     s = x * (1.0 + z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362880.0 + z * (
-        -1.0 / 39916800.0 + z * (1.0 / 6227020800.0 + z * (-1.0 / 1307674368000.0 + z / 355687428096000.0))))))))
+        -1.0 / 39916800.0 + z * (1.0 / 6227020800.0 + z * (-1.0 / 1307674368000.0
+                                                         + z * (1.0 / 355687428096000.0)))))))))
     c = 1.0 + z * (-0.5 + z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40320.0 + z * (-1.0 / 3628800.0 + z * (
-        1.0 / 479001600.0 + z * (-1.0 / 87178291200.0 + z / 20922789888000.0)))))))
+        1.0 / 479001600.0 + z * (-1.0 / 87178291200.0 + z * (1.0 / 20922789888000.0))))))))
     return s, c
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc):
+def _moored_from_channels(ch, sc, mean, hm, n, mat, w, dw, pos, vel, acc):
     """The formulas of ``MooredMotion.state``: ``mat_nb = mean Rz(-yaw) Rx(pitch) Ry(roll)``,
     ``w_nb_b = Ry^T (Rx^T e3 (-yaw') + e1 pitch') + e2 roll'`` and its derivative, the centre's
     displacement ``hm (sway, surge, heave)`` and its derivatives (``hm`` the mean heading's
     rotation), at row n, from the six channels ``ch`` (yaw, pitch, roll, sway, surge, heave)
-    x (value, first and second derivative). With ``w`` of length 0 only the attitude."""
-    sy, cy = _sincos(ch[0, 0])
-    sp, cp = _sincos(ch[1, 0])
-    sr, cr = _sincos(ch[2, 0])
+    x (value, first and second derivative), ``sc`` the (sine, cosine) of the three angles. With
+    ``w`` of length 0 only the attitude."""
+    sy = sc[0, 0]; cy = sc[0, 1]
+    sp = sc[1, 0]; cp = sc[1, 1]
+    sr = sc[2, 0]; cr = sc[2, 1]
     # Rz(-yaw) = [[cy, sy, 0], [-sy, cy, 0], [0, 0, 1]]; Rx(p) = [[1, 0, 0], [0, cp, -sp], [0, sp, cp]];
     # Ry(r) = [[cr, 0, sr], [0, 1, 0], [-sr, 0, cr]]
     q00 = cr; q01 = 0.0; q02 = sr
@@ -489,70 +523,530 @@ def _moored_from_channels(ch, mean, hm, n, mat, w, dw, pos, vel, acc):
         acc[n, a] = hm[a, 0] * ch[3, 2] + hm[a, 1] * ch[4, 2] + hm[a, 2] * ch[5, 2]
 
 
-#: samples per block of the moored evaluator's phasor tables
+@numba.njit(cache=True, nogil=True, inline="always")
+def _wobble_from_channels(ch, sc, mat0, n, mat, w, dw):
+    """The formulas of :class:`rins_cal.turntable.TurntableBase`: attitude
+    ``mat0 Rx(e1) Ry(e2) Rz(e3)``, rate ``w = Rz^T (Ry^T e1' x + e2' y) + e3' z`` in b and its
+    derivative, at row n, from the three channels ``ch`` (e1, e2, e3) x (value, first and
+    second derivative), ``sc`` the (sine, cosine) of the angles. With ``w`` of length 0 only the
+    attitude."""
+    s1 = sc[0, 0]; c1 = sc[0, 1]
+    s2 = sc[1, 0]; c2 = sc[1, 1]
+    s3 = sc[2, 0]; c3 = sc[2, 1]
+    # Rx Ry Rz
+    r00 = c2 * c3; r01 = -c2 * s3; r02 = s2
+    r10 = c1 * s3 + s1 * s2 * c3; r11 = c1 * c3 - s1 * s2 * s3; r12 = -s1 * c2
+    r20 = s1 * s3 - c1 * s2 * c3; r21 = s1 * c3 + c1 * s2 * s3; r22 = c1 * c2
+    for i in range(3):
+        mat[n, i, 0] = mat0[i, 0] * r00 + mat0[i, 1] * r10 + mat0[i, 2] * r20
+        mat[n, i, 1] = mat0[i, 0] * r01 + mat0[i, 1] * r11 + mat0[i, 2] * r21
+        mat[n, i, 2] = mat0[i, 0] * r02 + mat0[i, 1] * r12 + mat0[i, 2] * r22
+    if w.shape[0] == 0:
+        return
+    d0 = ch[0, 1]; d1 = ch[1, 1]; d2 = ch[2, 1]
+    # u1 = Ry^T x e1' (in the frame after Ry) = e1' (c2, 0, s2); v = u1 + e2' y ; w = Rz^T v + e3' z
+    vx = d0 * c2
+    vz = d0 * s2
+    vy = d1
+    px = c3 * vx + s3 * vy
+    py = -s3 * vx + c3 * vy
+    w[n, 0] = px
+    w[n, 1] = py
+    w[n, 2] = vz + d2
+    # d(u1) = e1'' (c2, 0, s2) - e2' y x u1 ; y x (a, 0, c) = (c, 0, -a)
+    dvx = ch[0, 2] * c2 - d1 * vz
+    dvz = ch[0, 2] * s2 + d1 * vx
+    dvy = ch[1, 2]
+    # d(Rz^T v) = Rz^T dv - e3' z x (Rz^T v) ; z x (a, b, c) = (-b, a, 0)
+    dw[n, 0] = c3 * dvx + s3 * dvy + d2 * py
+    dw[n, 1] = -s3 * dvx + c3 * dvy - d2 * px
+    dw[n, 2] = dvz + ch[2, 2]
+
+
+#: samples per block of the phasor tables of a base of sinusoids
 PHASOR_BLOCK = 256
 
 
+# ---------------------------------------------------------------------------- the fused kernel
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sincos_near(x, sr, cr, dx):
+    """(sin x, cos x) from those of a reference angle ``x - dx`` (sr, cr): Taylor series of
+    the small step dx to dx^9 / dx^10 (truncation below 1e-20 relative for |dx| <= 0.05),
+    then the angle-sum formulas (an ulp or two of round-off); libm beyond."""
+    if abs(dx) > 0.05:
+        return math.sin(x), math.cos(x)
+    z = dx * dx
+    s = dx * (1.0 - z * (1.0 / 6.0) * (1.0 - z * (1.0 / 20.0) * (1.0 - z * (1.0 / 42.0) * (1.0 - z * (1.0 / 72.0)))))
+    c = 1.0 - z * (1.0 / 2.0) * (1.0 - z * (1.0 / 12.0) * (1.0 - z * (1.0 / 30.0) * (1.0 - z * (1.0 / 56.0) * (
+        1.0 - z * (1.0 / 90.0)))))
+    return sr * c + cr * s, cr * c - sr * s
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _channels(P, ch, q, tau, whole, end, steps, offsets, camp, comega, cstart, cdrift, t, nch):
+    """Values and first two derivatives of channels 0 .. nch-1 into ``ch`` (rows: channel;
+    columns: value, first, second derivative) at the time ``t`` = sample start + ``tau``, from
+    the phasors ``P`` of the components at the sample start: times the tabulated
+    ``offsets[q]`` (a whole-sample Gauss-Legendre node), ``steps[1]`` (the sample end) or
+    ``exp(i omega tau)`` (any other node). A channel's drift adds ``cdrift[c] t``."""
+    for c in range(nch):
+        v0 = cdrift[c] * t
+        v1 = cdrift[c]
+        v2 = 0.0
+        for i in range(cstart[c], cstart[c + 1]):
+            pr = P[i, 0]
+            pi = P[i, 1]
+            if end:
+                er = steps[1, i, 0]
+                ei = steps[1, i, 1]
+            elif whole:
+                er = offsets[q, i, 0]
+                ei = offsets[q, i, 1]
+            else:
+                ei = math.sin(comega[i] * tau)
+                er = math.cos(comega[i] * tau)
+            sn = pr * ei + pi * er
+            aw = camp[i] * comega[i]
+            v0 += camp[i] * sn
+            v1 += aw * (pr * er - pi * ei)
+            v2 -= aw * comega[i] * sn
+        ch[c, 0] = v0
+        ch[c, 1] = v1
+        ch[c, 2] = v2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
+    """The quaternion product a b (scalar first)."""
+    return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
+
+
 @numba.njit(cache=True, nogil=True)
-def moored_nodes_kernel(k0, m, node_ptr, nodes_t, dt, anchors, steps, offsets, camp, comega, cphase, cstart,
-                        mean, hm, mat, w, dw, pos, vel, acc, e_mat, scratch):
-    """The moored ship's state at the quadrature nodes of samples k0 .. k0+m-1 (and its
-    attitude at their ends) without a sine per component and node: the phasor of component
-    i at the start of sample k is ``anchors[b, i] * steps[k - b B, i]`` (b the block of k,
-    ``B = PHASOR_BLOCK``; ``steps[j] = exp(i omega j dt)`` and the anchors
-    ``exp(i (omega B b dt + phase))`` carried block to block by ``steps[B]``, so the phases
-    stay consistent along the run), at a node of a whole-sample piece times
-    ``offsets[q, i] = exp(i omega dt (1 + x_q) / 2)`` (x_q the Gauss-Legendre abscissae), at
-    the end times ``steps[1]``; a node of a split sample (segment or phase boundary) is
-    evaluated directly from its time. Components are ordered by channel (yaw, pitch, roll,
-    sway, surge, heave), channel c's being ``cstart[c] .. cstart[c + 1]``; ``anchors`` row 0
-    is the block of k0. Each sample is independent of the others: the result does not
-    depend on how they are split between threads. Complex numbers as (re, im) pairs; ``scratch``
-    ``(m, 6 + 2 n_components, 3)`` working space."""
+def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
+                      ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, vec0, q_nb0, anchors, steps,
+                      offsets, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
+                      field_n, gl_x, gl_w, integ_out, q_out, lab_out, turn_out):
+    """The ideal integrals of samples k0 .. k0+m-1 in one pass, every node's base state,
+    base-frame vectors and gimbal rotation computed where it is used (nothing stored per
+    node): ``integ_out[j]`` = (Int w_is_s, Int f_s, Int B_s, Int u_s), ``q_out[j]`` the exact
+    attitude at the sample end, its stop label and turn number.
+
+    The base (``bkind``): 0 static (``vec0`` the base-frame vectors, ``q_nb0`` its attitude);
+    1 a moored ship (:func:`_moored_from_channels`), 2 a wobbling turntable base
+    (:func:`_wobble_from_channels`), both from channels of sinusoids by block phasors (the
+    phasor of component i at the start of sample k is ``anchors[b, i] steps[k - b B, i]``, b
+    the block of k, ``B = PHASOR_BLOCK``; at a whole-sample Gauss-Legendre node times
+    ``offsets[q, i]``, at the sample end times ``steps[1, i]``, at any other node times
+    ``exp(i omega tau)``; ``anchors`` row 0 the block of k0) plus a drift. The physics of a
+    node is :func:`base_vectors_kernel`'s, the gimbal :func:`ideal_kernel`'s, the pieces
+    :func:`nodes_kernel`'s.
+
+    Trigonometry: the base angles' sines and cosines at the sample end by :func:`_sincos`,
+    at the nodes from those by :func:`_sincos_near`; in a turn, sin and cos of the half turn
+    angle at the sample end (libm) give the end attitude ``q_nb(tb) q(a, theta) q_bs0`` and,
+    by the double-angle formulas, the reference of the nodes of a whole sample (a piece of a
+    cut sample takes its middle node's). Each sample is computed alone: the result does not
+    depend on how the samples are split between calls or threads."""
+    nseg = t0s.shape[0]
     nc = camp.shape[0]
+    seg = np.searchsorted(t0s, k0 * dt, side="right") - 1
+    if seg < 0:
+        seg = 0
     b0 = k0 // PHASOR_BLOCK
+    P = np.zeros((max(nc, 1), 2))
+    ch = np.zeros((6, 3))
+    sc = np.zeros((3, 2))
+    sce = np.zeros((3, 2))
+    smat = np.empty((1, 3, 3))
+    sw = np.empty((1, 3))
+    sdw = np.empty((1, 3))
+    spos = np.zeros((1, 3))
+    svel = np.zeros((1, 3))
+    sacc = np.zeros((1, 3))
+    vb = np.empty((1, 4, 3))
+    vb[:] = vec0[0]
+    qe = np.empty((1, 4))
     no = np.empty((0, 3))
+    acc = np.zeros((4, 3))
+    tot = np.zeros((4, 3))
+    nq = gl_x.shape[0]
+    nch = 6 if bkind == 1 else 3
+    qn0 = q_nb0[0]; qn1 = q_nb0[1]; qn2 = q_nb0[2]; qn3 = q_nb0[3]
     for j in range(m):
         k = k0 + j
-        b = k // PHASOR_BLOCK - b0
-        r = k - (k // PHASOR_BLOCK) * PHASOR_BLOCK
-        sc = scratch[j]
-        ch = sc[:6]
-        nd0 = node_ptr[j]
-        nnd = node_ptr[j + 1] - nd0
         ta = k * dt
-        # the phasors at the sample start, once (rows 6.. of the scratch: re, im in columns 0, 1)
-        for i in range(nc):
-            sc[6 + i, 0] = anchors[b, i, 0] * steps[r, i, 0] - anchors[b, i, 1] * steps[r, i, 1]
-            sc[6 + i, 1] = anchors[b, i, 0] * steps[r, i, 1] + anchors[b, i, 1] * steps[r, i, 0]
-        for q in range(nnd + 1):
-            for c in range(6):
-                v0 = 0.0
-                v1 = 0.0
-                v2 = 0.0
-                for i in range(cstart[c], cstart[c + 1]):
-                    pr = sc[6 + i, 0]
-                    pi = sc[6 + i, 1]
-                    if q == nnd:                                   # the sample end
-                        er = steps[1, i, 0]
-                        ei = steps[1, i, 1]
-                    elif nnd == 3:
-                        er = offsets[q, i, 0]
-                        ei = offsets[q, i, 1]
-                    else:
-                        tau = nodes_t[nd0 + q] - ta
-                        ei = math.sin(comega[i] * tau)
-                        er = math.cos(comega[i] * tau)
-                    # a sin(w t + p) and its derivatives from the phasor (cos, sin) of w t + p
-                    sn = pr * ei + pi * er
-                    aw = camp[i] * comega[i]
-                    v0 += camp[i] * sn
-                    v1 += aw * (pr * er - pi * ei)
-                    v2 -= aw * comega[i] * sn
-                ch[c, 0] = v0
-                ch[c, 1] = v1
-                ch[c, 2] = v2
-            if q == nnd:
-                _moored_from_channels(ch, mean, hm, j, e_mat, no, no, no, no, no)
+        tb = (k + 1) * dt
+        while seg + 1 < nseg and t0s[seg + 1] <= ta:
+            seg += 1
+        seg_first = seg
+        ye0 = 0.0; ye1 = 0.0; ye2 = 0.0
+        if bkind > 0:
+            bb = k // PHASOR_BLOCK - b0
+            r = k - (k // PHASOR_BLOCK) * PHASOR_BLOCK
+            for i in range(nc):
+                P[i, 0] = anchors[bb, i, 0] * steps[r, i, 0] - anchors[bb, i, 1] * steps[r, i, 1]
+                P[i, 1] = anchors[bb, i, 0] * steps[r, i, 1] + anchors[bb, i, 1] * steps[r, i, 0]
+            # the base attitude at the sample end first: its angles are the nodes' reference
+            _channels(P, ch, 0, dt, False, True, steps, offsets, camp, comega, cstart, cdrift, tb, 3)
+            ye0 = ch[0, 0]; ye1 = ch[1, 0]; ye2 = ch[2, 0]
+            for c in range(3):
+                sce[c, 0], sce[c, 1] = _sincos(ch[c, 0])
+            if bkind == 1:
+                _moored_from_channels(ch, sce, mean, hm, 0, smat, no, no, no, no, no)
             else:
-                _moored_from_channels(ch, mean, hm, nd0 + q, mat, w, dw, pos, vel, acc)
+                _wobble_from_channels(ch, sce, mean, 0, smat, no, no)
+            _quat(smat[0], qe, 0)
+            qn0 = qe[0, 0]; qn1 = qe[0, 1]; qn2 = qe[0, 2]; qn3 = qe[0, 3]
+        for v in range(4):
+            for c in range(3):
+                tot[v, c] = 0.0
+        t = ta
+        ph = -1
+        if kinds[seg] != 0 and prof_idx[seg] >= 0:
+            ph = _phase_of(t - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
+        sh_e = 0.0
+        ch_e = 1.0
+        end_done = False
+        while True:
+            # the piece [t, t_hi] of the sample inside one segment and one phase (nodes_kernel)
+            s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
+            lim = s_end
+            cut_phase = False
+            if ph >= 0:
+                p = prof_idx[seg]
+                if ph < ph_start[p] + ph_n[p] - 1:
+                    bnd = t0s[seg] + ph_t[ph + 1]
+                    if bnd < lim:
+                        lim = bnd
+                        cut_phase = True
+            if tb <= lim:
+                t_hi = tb
+                h = dt if t == ta else tb - t
+            else:
+                t_hi = lim
+                h = t_hi - t
+            whole = t == ta and t_hi == tb
+            if h > 0.0:
+                half = 0.5 * h
+                mid = t + half
+                turning = kinds[seg] != 0
+                a0 = axes[seg, 0]
+                a1 = axes[seg, 1]
+                a2 = axes[seg, 2]
+                for v in range(4):
+                    for c in range(3):
+                        acc[v, c] = 0.0
+                if bkind == 0 and not turning:
+                    for v in range(4):
+                        for c in range(3):
+                            acc[v, c] = h * vec0[0, v, c]
+                    for c in range(3):
+                        acc[2, c] += h * coil_b[seg, c]
+                else:
+                    th_r = 0.0
+                    sr = 0.0
+                    cr = 1.0
+                    if turning:
+                        if whole:
+                            # the end's half angle: the end attitude and, doubled, the nodes' reference
+                            th_r, _ = _angle(seg, ph, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                                             prof_angle)
+                            sh_e = math.sin(0.5 * th_r)
+                            ch_e = math.cos(0.5 * th_r)
+                            end_done = True
+                            sr = 2.0 * sh_e * ch_e
+                            cr = (ch_e - sh_e) * (ch_e + sh_e)
+                        else:
+                            th_r, _ = _angle(seg, ph, mid, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                                             prof_angle)
+                            sr = math.sin(th_r)
+                            cr = math.cos(th_r)
+                    for qq in range(nq):
+                        tq = mid + gl_x[qq] * half
+                        wq = gl_w[qq] * half
+                        if bkind > 0:
+                            _channels(P, ch, qq, tq - ta, whole, False, steps, offsets, camp, comega, cstart, cdrift,
+                                      tq, nch)
+                            sc[0, 0], sc[0, 1] = _sincos_near(ch[0, 0], sce[0, 0], sce[0, 1], ch[0, 0] - ye0)
+                            sc[1, 0], sc[1, 1] = _sincos_near(ch[1, 0], sce[1, 0], sce[1, 1], ch[1, 0] - ye1)
+                            sc[2, 0], sc[2, 1] = _sincos_near(ch[2, 0], sce[2, 0], sce[2, 1], ch[2, 0] - ye2)
+                            if bkind == 1:
+                                _moored_from_channels(ch, sc, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
+                            else:
+                                _wobble_from_channels(ch, sc, mean, 0, smat, sw, sdw)
+                            _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0,
+                                        field_n, vb, 0)
+                        s = 0.0
+                        cth = 1.0
+                        dth = 0.0
+                        if turning:
+                            th, dth = _angle(seg, ph, tq, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                                             prof_angle)
+                            s, cth = _sincos_near(th, sr, cr, th - th_r)
+                        for v in range(4):
+                            x0 = vb[0, v, 0]
+                            x1 = vb[0, v, 1]
+                            x2 = vb[0, v, 2]
+                            if v == 2:
+                                x0 += coil_b[seg, 0]
+                                x1 += coil_b[seg, 1]
+                                x2 += coil_b[seg, 2]
+                            if turning:
+                                ad = a0 * x0 + a1 * x1 + a2 * x2
+                                y0 = a0 * ad + (x0 - a0 * ad) * cth - (a1 * x2 - a2 * x1) * s
+                                y1 = a1 * ad + (x1 - a1 * ad) * cth - (a2 * x0 - a0 * x2) * s
+                                y2 = a2 * ad + (x2 - a2 * ad) * cth - (a0 * x1 - a1 * x0) * s
+                                if v == 0:
+                                    y0 += a0 * dth
+                                    y1 += a1 * dth
+                                    y2 += a2 * dth
+                            else:
+                                y0 = x0
+                                y1 = x1
+                                y2 = x2
+                            acc[v, 0] += wq * y0
+                            acc[v, 1] += wq * y1
+                            acc[v, 2] += wq * y2
+                # mat_sb = mat_bs0^T R(a, -theta): the turn-frame integrals into s, once a piece
+                for v in range(4):
+                    for c in range(3):
+                        tot[v, c] += mat_bs0[seg, 0, c] * acc[v, 0] + mat_bs0[seg, 1, c] * acc[v, 1] \
+                            + mat_bs0[seg, 2, c] * acc[v, 2]
+            if t_hi >= tb:
+                break
+            t = t_hi
+            if cut_phase:
+                ph += 1
+            else:
+                if seg + 1 >= nseg:
+                    break
+                seg += 1
+                ph = -1
+                if kinds[seg] != 0 and prof_idx[seg] >= 0:
+                    ph = ph_start[prof_idx[seg]]
+        for v in range(4):
+            for c in range(3):
+                integ_out[j, v, c] = tot[v, c]
+        # the exact attitude at the sample end: q_ns = q_nb(tb) q(a, theta(tb)) q_bs0
+        p0 = q_bs0[seg, 0]; p1 = q_bs0[seg, 1]; p2 = q_bs0[seg, 2]; p3 = q_bs0[seg, 3]
+        if kinds[seg] != 0:
+            if not end_done:
+                phe = -1
+                if prof_idx[seg] >= 0:
+                    phe = _phase_of(tb - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
+                th, _ = _angle(seg, phe, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle)
+                sh_e = math.sin(0.5 * th)
+                ch_e = math.cos(0.5 * th)
+            p0, p1, p2, p3 = _qmul(ch_e, axes[seg, 0] * sh_e, axes[seg, 1] * sh_e, axes[seg, 2] * sh_e, p0, p1, p2, p3)
+        w0, w1, w2, w3 = _qmul(qn0, qn1, qn2, qn3, p0, p1, p2, p3)
+        if w0 < 0.0:
+            w0 = -w0; w1 = -w1; w2 = -w2; w3 = -w3
+        q_out[j, 0] = w0
+        q_out[j, 1] = w1
+        q_out[j, 2] = w2
+        q_out[j, 3] = w3
+        lab_out[j] = seg_labels[seg] if seg == seg_first else -1
+        turn_out[j] = seg_turn[seg]
+
+
+# ---------------------------------------------------------------------------- the driver
+
+def _halves(gpool, calls):
+    """Run ``calls`` (tuples: kernel, arguments...): the last on this thread, the others on
+    ``gpool`` (None: all here, in order). The kernels release the GIL."""
+    if gpool is None or len(calls) < 2:
+        for fn, *a in calls:
+            fn(*a)
+        return
+    futs = [gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+    fn, *a = calls[-1]
+    fn(*a)
+    for f in futs:
+        f.result()
+
+
+def _channel_tables(base):
+    """A base of sinusoids as channels for :func:`quadrature_kernel`: ``(bkind, amp, omega,
+    phase, start, drift, mean, hm)``, the components (zero amplitudes left out: they add
+    exactly nothing) ordered by channel, channel c's being ``start[c] .. start[c + 1]``. A
+    moored ship (bkind 1): yaw, pitch, roll, sway, surge, heave, its mean attitude and mean
+    heading's rotation; a turntable base (bkind 2): its three tilt angles with their drifts.
+    None for any other base motion."""
+    from .moored import MooredMotion
+    from .turntable import TurntableBase
+
+    if isinstance(base, MooredMotion):
+        waves = [base.channels[c] for c in ("yaw", "pitch", "roll", "sway", "surge", "heave")]
+        comps = [(c, a, w, p) for c, wv in enumerate(waves) for a, w, p in zip(wv.amp, wv.omega, wv.phase)]
+        bkind, drift, mean, hm = 1, np.zeros(6), base.mean, base._heading_mat()
+    elif isinstance(base, TurntableBase):
+        comps = [(c, base.amp[c, q], 2 * math.pi * base.freq[c, q], base.phase[c, q])
+                 for c in range(3) for q in range(base.amp.shape[1])]
+        bkind, drift, mean, hm = 2, np.concatenate([base.drift, np.zeros(3)]), base.mat_nb0, np.eye(3)
+    else:
+        return None
+    comps = [x for x in comps if x[1] != 0.0]
+    count = np.bincount(np.array([x[0] for x in comps], dtype=np.int64), minlength=6)
+    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+    amp, omega, phase = (np.array([x[i] for x in comps], dtype=float) for i in (1, 2, 3))
+    c = np.ascontiguousarray
+    return bkind, amp, omega, phase, start, drift, c(mean, dtype=float), c(hm, dtype=float)
+
+
+class _Phasors:
+    """The phasor tables of :func:`quadrature_kernel` for one run: ``exp(i omega j dt)`` for
+    ``j = 0 .. PHASOR_BLOCK`` (``steps``), the Gauss-Legendre node offsets, and the block
+    anchors ``exp(i (omega B b dt + phase))``, made on demand in block order from the start of
+    the run, carried by ``steps[B]`` and kept at unit modulus (so the same for any chunking)."""
+
+    def __init__(self, omega, phase, dt):
+        j = np.arange(PHASOR_BLOCK + 1)[:, None] * dt
+        self.steps = np.ascontiguousarray(np.stack([np.cos(omega * j), np.sin(omega * j)], -1))
+        off = (1.0 + GL_X)[:, None] * (0.5 * dt)
+        self.offsets = np.ascontiguousarray(np.stack([np.cos(omega * off), np.sin(omega * off)], -1))
+        self.anchors = [np.stack([np.cos(phase), np.sin(phase)], -1)]
+        self.first = 0
+
+    def anchors_for(self, b0, b1):
+        """Anchors of blocks b0 .. b1 (b0 never decreasing), ``(b1 - b0 + 1, n_components, 2)``."""
+        st = self.steps[PHASOR_BLOCK]
+        while self.first + len(self.anchors) <= b1:
+            a = self.anchors[-1]
+            nxt = np.stack([a[:, 0] * st[:, 0] - a[:, 1] * st[:, 1], a[:, 0] * st[:, 1] + a[:, 1] * st[:, 0]], -1)
+            self.anchors.append(nxt / np.hypot(nxt[:, 0], nxt[:, 1])[:, None])
+        out = np.ascontiguousarray(np.stack(self.anchors[b0 - self.first:b1 - self.first + 1]))
+        drop = b0 - self.first                  # blocks before b0 are done: keep memory bounded
+        if drop > 0:
+            del self.anchors[:drop]
+            self.first = b0
+        return out
+
+
+def _base_arrays(base, t, lever):
+    """Base state at times ``t`` as the kernels want it (contiguous arrays), through the
+    motion's ``state``; the angular acceleration by 4th-order central differences if the
+    motion does not give it."""
+    st = base.state(t)
+    dw = getattr(st, "dw_nb_b", None)
+    if dw is None:
+        if np.any(lever):
+            h = 1e-3
+            w = [base.state(t + k * h).w_nb_b for k in (-2, -1, 1, 2)]
+            dw = (w[0] - 8 * w[1] + 8 * w[2] - w[3]) / (12 * h)
+        else:
+            dw = np.zeros((len(t), 3))
+    c = np.ascontiguousarray
+    return (c(st.mat_nb, dtype=float), c(st.w_nb_b, dtype=float), c(dw, dtype=float), c(st.pos_n, dtype=float),
+            c(st.vel_n, dtype=float), c(st.acc_n, dtype=float))
+
+
+class QuadraturePath:
+    """The simulator's general path for one run: ``ideal(k0, m, integ, q, lab, turn)`` fills the
+    ideal integrals, end attitudes, labels and turn numbers of samples k0 .. k0+m-1 (chunks in
+    order). A static base, a moored ship and a turntable base take the one-pass
+    :func:`quadrature_kernel`; any other :class:`rins_cal.motion.BaseMotion` the node arrays
+    (:func:`nodes_kernel`, its ``state`` at the nodes, :func:`base_vectors_kernel`,
+    :func:`ideal_kernel`). ``threads`` 2: each chunk in two halves on two threads (the
+    kernels release the GIL; samples are independent, so the data do not depend on it).
+
+    ``tabs`` are the timeline's flat turn-profile tables (:func:`rins_cal.simulate._phase_tables`);
+    ``vecs_b`` the static base's vectors (w_ie, -g, B, unit g direction, in b) and ``mat_nb``
+    its attitude (used when ``base`` is None); ``site`` and ``field_n`` the truth of a moving base."""
+
+    def __init__(self, timeline, tabs, base, vecs_b, mat_nb, lever, site, field_n, dt, chunk, threads):
+        self.tl, self.base, self.dt = timeline, base, dt
+        self.tabs = tabs
+        self.kinds = timeline.kind.astype(np.int8)
+        self.mat_bs0 = np.ascontiguousarray(timeline.mat_bs0, dtype=float)
+        self.axes = np.ascontiguousarray(timeline.axis_b, dtype=float)
+        fb = getattr(timeline, "field_b", None)
+        self.coil = np.ascontiguousarray(fb, dtype=float) if fb is not None else np.zeros((len(timeline), 3))
+        self.labels = timeline.label.astype(np.int8)
+        self.turns = timeline.turn.astype(np.int16)
+        self.lever = np.ascontiguousarray(lever, dtype=float)
+        self.gpool = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
+        self.vec0 = np.ascontiguousarray(np.asarray(vecs_b, dtype=float)[None])
+        # a scheme visits few attitudes: convert each distinct one (bit pattern) once
+        _, first, inv = np.unique(self.mat_bs0.reshape(-1, 9).view(np.dtype((np.void, 72))).ravel(),
+                                  return_index=True, return_inverse=True)
+        self.q_bs0 = np.ascontiguousarray(mat_to_quat(self.mat_bs0[first])[inv.ravel()])
+        self.q_nb0 = np.ascontiguousarray(mat_to_quat(np.asarray(mat_nb, dtype=float)))
+        if base is None:
+            self.geo = (0.0, 0.0, 1.0, 0.0, 1.0, 1.0, np.zeros(3))
+        else:
+            # the truth's frame: the local level at the IMU centre (base_vectors_kernel)
+            m0, n0 = (float(x) for x in earth.principal_radii(site.lat, site.alt))
+            self.geo = (site.lat, float(np.sin(site.lat)), float(np.cos(site.lat)), site.alt, m0,
+                        n0 * float(np.cos(site.lat)), np.ascontiguousarray(field_n, dtype=float))
+        self.channels = _channel_tables(base) if base is not None else None
+        self.fused = base is None or self.channels is not None
+        if self.channels is not None:
+            bkind, amp, omega, phase, start, drift, mean, hm = self.channels
+            self.phasors = _Phasors(omega, phase, dt)
+            self.bkind = bkind
+        else:
+            self.bkind = 0
+            omega = amp = np.zeros(0)
+            start, drift, mean, hm = np.zeros(7, dtype=np.int64), np.zeros(6), np.eye(3), np.eye(3)
+            self.phasors = _Phasors(omega, amp, dt)
+        self.ch_args = (amp, omega, start, drift, mean, hm)
+        if not self.fused:
+            prof_idx, ph_start, ph_n, ph_t = tabs[:4]
+            bnd = [timeline.t0]
+            for s_ in np.flatnonzero(prof_idx >= 0):
+                p_ = prof_idx[s_]
+                bnd.append(timeline.t0[s_] + ph_t[ph_start[p_]:ph_start[p_] + ph_n[p_]])
+            self.boundaries = np.sort(np.concatenate(bnd))
+            self.seg_first = np.empty(chunk, dtype=np.int64)
+            self.node_ptr = np.empty(chunk + 1, dtype=np.int64)
+            self.scratch = np.empty((chunk, 2, 3, 3))
+            self.seg_state = np.zeros(1, dtype=np.int64)
+            self.cap = -1
+
+    def _node_arrays(self, cap):
+        if cap > self.cap:
+            self.cap = cap
+            self.arrays = (np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                           np.empty((cap, 4, 3)))
+        return self.arrays
+
+    def ideal(self, k0, m, integ, q, lab, turn):
+        tl, dt = self.tl, self.dt
+        prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
+        halves = [(0, m)] if self.gpool is None else [(0, m // 2), (m // 2, m)]
+        if self.fused:
+            ph = self.phasors
+            anchors = ph.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK)
+            amp, omega, start, drift, mean, hm = self.ch_args
+            _halves(self.gpool, [
+                (quadrature_kernel, k0 + a, b - a, dt, tl.t0, tl.duration, self.kinds, tl.rate, self.axes,
+                 self.mat_bs0, self.q_bs0, self.coil, ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle,
+                 self.labels, self.turns, self.bkind, self.vec0, self.q_nb0,
+                 anchors[(k0 + a) // PHASOR_BLOCK - k0 // PHASOR_BLOCK:], ph.steps, ph.offsets, amp, omega, start,
+                 drift, mean, hm, self.lever, *self.geo, GL_X, GL_W, integ[a:b], q[a:b], lab[a:b], turn[a:b])
+                for a, b in halves if b > a])
+            return
+        cap = node_capacity(m, k0 * dt, (k0 + m) * dt, self.boundaries)
+        nodes_t, nodes_w, nodes_seg, nodes_ph, vec_all = self._node_arrays(cap)
+        node_ptr, seg_first = self.node_ptr, self.seg_first
+        nn = nodes_kernel(k0, m, dt, tl.t0, tl.duration, self.kinds, prof_idx, ph_start, ph_n, ph_t,
+                          GL_X, GL_W, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, self.seg_state)
+        t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
+        arrs = _base_arrays(self.base, np.concatenate([nodes_t[:nn], t_ends]), self.lever)
+        e_mat = np.ascontiguousarray(arrs[0][nn:])
+        vec = vec_all[:nn]
+        cut = [(node_ptr[a], node_ptr[b]) for a, b in halves]
+        _halves(self.gpool, [(base_vectors_kernel, *(x[a:b] for x in arrs), self.lever, *self.geo, vec[a:b])
+                             for a, b in cut if b > a])
+        _halves(self.gpool, [
+            (ideal_kernel, k0 + a, b - a, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr[a:], seg_first[a:],
+             tl.t0, self.kinds, tl.rate, self.axes, self.mat_bs0, self.coil, ph_start, ph_n, ph_t, ph_c,
+             prof_idx, prof_dur, prof_angle, True, vec, e_mat[a:], integ[a:b], q[a:b],
+             lab[a:b], turn[a:b], self.labels, self.turns, self.scratch[a:b])
+            for a, b in halves if b > a])
+
+    def close(self):
+        if self.gpool is not None:
+            self.gpool.shutdown()

@@ -34,8 +34,7 @@ from .processes import ProcessState, TriadProcess, process_kernel, quantise
 from .thermal_paper import PaperThermal
 from .config import InputError
 from . import earth
-from .kinematics import (GL_W, GL_X, PHASOR_BLOCK, base_vectors_kernel, errors_kernel, ideal_kernel,
-                         moored_nodes_kernel, node_capacity, nodes_kernel)
+from .kinematics import QuadraturePath, errors_kernel
 from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState
@@ -366,105 +365,6 @@ def _phase_tables(timeline: Timeline):
             np.array([p.duration for p in profs]), np.array([p.angle for p in profs]))
 
 
-def _moored_tables(motion) -> tuple:
-    """The channels of a :class:`rins_cal.moored.MooredMotion` as the compiled evaluator wants
-    them: (amp, omega, phase) ``(6, K)`` in the order yaw, pitch, roll, sway, surge, heave, the
-    component counts, the mean attitude and the mean heading's rotation."""
-    names = ("yaw", "pitch", "roll", "sway", "surge", "heave")
-    k = max(1, max(len(motion.channels[c].amp) for c in names))
-    tabs = np.zeros((3, 6, k))
-    ncomp = np.zeros(6, dtype=np.int64)
-    for i, c in enumerate(names):
-        w = motion.channels[c]
-        ncomp[i] = len(w.amp)
-        tabs[0, i, :ncomp[i]], tabs[1, i, :ncomp[i]], tabs[2, i, :ncomp[i]] = w.amp, w.omega, w.phase
-    return (tabs[0].copy(), tabs[1].copy(), tabs[2].copy(), ncomp, np.ascontiguousarray(motion.mean, dtype=float),
-            np.ascontiguousarray(motion._heading_mat(), dtype=float))
-
-
-def _halves(gpool, calls):
-    """Run ``calls`` (tuples: kernel, arguments...): the last on this thread, the others on
-    ``gpool`` (None: all here, in order). The kernels release the GIL."""
-    if gpool is None or len(calls) < 2:
-        for fn, *a in calls:
-            fn(*a)
-        return
-    futs = [gpool.submit(fn, *a) for fn, *a in calls[:-1]]
-    fn, *a = calls[-1]
-    fn(*a)
-    for f in futs:
-        f.result()
-
-
-class _NodeBuffers:
-    """The general path's node arrays, grown to the largest chunk seen and reused."""
-
-    def __init__(self):
-        self.cap = -1
-
-    def get(self, cap: int):
-        if cap > self.cap:
-            self.cap = cap
-            self.arrays = (np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
-                           tuple(np.empty(sh) for sh in ((cap, 3, 3),) + ((cap, 3),) * 5), np.empty((cap, 4, 3)))
-        return self.arrays
-
-
-class _MooredPhasors:
-    """The phasor tables of :func:`rins_cal.kinematics.moored_nodes_kernel` for one run: every
-    component of every channel as (amplitude, omega, channel), ``exp(i omega j dt)`` for
-    ``j = 0 .. PHASOR_BLOCK``, the node offsets, and the block anchors, made on demand in
-    block order from the start of the run (so the same for any chunking) and kept at unit
-    modulus."""
-
-    def __init__(self, motion, dt):
-        amp, omega, phase, ncomp, self.mean, self.hm = _moored_tables(motion)
-        sel = [(c, i) for c in range(6) for i in range(ncomp[c])]
-        self.amp = np.array([amp[c, i] for c, i in sel])
-        self.omega = np.array([omega[c, i] for c, i in sel])
-        self.phase = np.array([phase[c, i] for c, i in sel])
-        self.start = np.concatenate([[0], np.cumsum(ncomp)]).astype(np.int64)
-        self.dt = dt
-        j = np.arange(PHASOR_BLOCK + 1)[:, None] * dt
-        self.steps = np.ascontiguousarray(np.stack([np.cos(self.omega * j), np.sin(self.omega * j)], -1))
-        off = (1.0 + GL_X)[:, None] * (0.5 * dt)
-        self.offsets = np.ascontiguousarray(np.stack([np.cos(self.omega * off), np.sin(self.omega * off)], -1))
-        self.anchors = [np.stack([np.cos(self.phase), np.sin(self.phase)], -1)]
-
-    def anchors_for(self, b0, b1):
-        """Anchors of blocks b0 .. b1 (b0 never decreasing), ``(b1 - b0 + 1, n_components, 2)``."""
-        st = self.steps[PHASOR_BLOCK]
-        first = getattr(self, "first", 0)
-        while first + len(self.anchors) <= b1:
-            a = self.anchors[-1]
-            nxt = np.stack([a[:, 0] * st[:, 0] - a[:, 1] * st[:, 1], a[:, 0] * st[:, 1] + a[:, 1] * st[:, 0]], -1)
-            self.anchors.append(nxt / np.hypot(nxt[:, 0], nxt[:, 1])[:, None])
-        out = np.ascontiguousarray(np.stack(self.anchors[b0 - first:b1 - first + 1]))
-        drop = b0 - first                       # blocks before b0 are done: keep memory bounded
-        if drop > 0:
-            del self.anchors[:drop]
-            self.first = b0
-        return out
-
-
-def _base_arrays(base, t, lever):
-    """Base state at times ``t`` as the kernels want it (contiguous arrays), through the
-    motion's ``state``; the angular acceleration by 4th-order central differences if the
-    motion does not give it."""
-    st = base.state(t)
-    dw = getattr(st, "dw_nb_b", None)
-    if dw is None:
-        if np.any(lever):
-            h = 1e-3
-            w = [base.state(t + k * h).w_nb_b for k in (-2, -1, 1, 2)]
-            dw = (w[0] - 8 * w[1] + 8 * w[2] - w[3]) / (12 * h)
-        else:
-            dw = np.zeros((len(t), 3))
-    c = np.ascontiguousarray
-    return (c(st.mat_nb, dtype=float), c(st.w_nb_b, dtype=float), c(dw, dtype=float), c(st.pos_n, dtype=float),
-            c(st.vel_n, dtype=float), c(st.acc_n, dtype=float))
-
-
 def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int = 0,
              duration: float | None = None, timeline: Timeline | None = None,
              field_n: np.ndarray | None = None, chunk: int = 1 << 20, progress=None,
@@ -591,38 +491,12 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             st.remainder = proc.quantum * run_rng(scenario.seed, run, STREAMS[names[2]]).random(3)
         states.append((proc, st, rng_gm, rng_rw, st.gm.copy(), st.remainder.copy()))
     n_threads = default_threads() if threads is None else int(threads)
-    # the general path works in smaller chunks (its node arrays are 3-4 times the samples)
+    # the general path works in smaller chunks
     if general:
         chunk = min(chunk, 1 << 16)
-        tabs = _phase_tables(timeline)
-        prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = tabs
-        bnd = [timeline.t0]
-        for s_ in np.flatnonzero(prof_idx >= 0):
-            p_ = prof_idx[s_]
-            bnd.append(timeline.t0[s_] + ph_t[ph_start[p_]:ph_start[p_] + ph_n[p_]])
-        boundaries = np.sort(np.concatenate(bnd))
-        coil = (np.ascontiguousarray(field_b, dtype=float) if field_b is not None
-                else np.zeros((len(timeline), 3)))
-        kinds = timeline.kind.astype(np.int8)
-        mat_bs0_all = np.ascontiguousarray(timeline.mat_bs0, dtype=float)
-        seg_first = np.empty(chunk, dtype=np.int64)
-        node_ptr = np.empty(chunk + 1, dtype=np.int64)
         integ = np.empty((chunk, 4, 3))
-        scratch = np.empty((chunk, 2, 3, 3))
-        bufs = _NodeBuffers()                    # reused chunk after chunk (fresh arrays cost page faults)
-        gpool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
-        e_mat_buf = np.empty((chunk, 3, 3))      # the base attitude at the sample ends
-        if base is None:
-            static_vec = np.ascontiguousarray(vecs_b[None])
-            static_mat = np.ascontiguousarray(mat_nb)
-        else:
-            # the truth's frame: the local level at the IMU centre (rins_cal.kinematics.base_vectors_kernel)
-            m0, n0 = (float(x) for x in earth.principal_radii(site.lat, site.alt))
-            geo = (site.lat, float(np.sin(site.lat)), float(np.cos(site.lat)), site.alt, m0,
-                   n0 * float(np.cos(site.lat)), np.ascontiguousarray(field_n, dtype=float))
-            phasors = _MooredPhasors(base, dt) if isinstance(base, MooredMotion) else None
-            if phasors is not None:
-                scratch_ch = np.empty((chunk, 6 + len(phasors.amp), 3))
+        qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
+                               chunk, n_threads)
     encoder = None
     if turntable is not None and turntable.encoder:
         encoder = np.empty((n, 2))
@@ -663,40 +537,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if tstate is not None:
             side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
         if general:
-            cap = node_capacity(m, k0 * dt, (k0 + m) * dt, boundaries)
-            nodes_t, nodes_w, nodes_seg, nodes_ph, arrs_all, vec_all = bufs.get(cap)
-            nn = nodes_kernel(k0, m, dt, timeline.t0, timeline.duration, kinds, prof_idx, ph_start, ph_n, ph_t,
-                              GL_X, GL_W, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, seg_state)
-            # samples (nodes) are independent in the next three kernels: two halves on two threads
-            halves = [(0, m)] if gpool is None else [(0, m // 2), (m // 2, m)]
-            if base is not None:
-                if phasors is not None:
-                    arrs = tuple(a[:nn] for a in arrs_all)
-                    e_mat = e_mat_buf[:m]
-                    ph_ = phasors
-                    anchors = ph_.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK)
-                    _halves(gpool, [
-                        (moored_nodes_kernel, k0 + a, b - a, node_ptr[a:], nodes_t, dt,
-                         anchors[(k0 + a) // PHASOR_BLOCK - k0 // PHASOR_BLOCK:], ph_.steps, ph_.offsets, ph_.amp,
-                         ph_.omega, ph_.phase, ph_.start, ph_.mean, ph_.hm, *arrs, e_mat[a:], scratch_ch[a:b])
-                        for a, b in halves if b > a])
-                else:
-                    t_ends = (np.arange(k0, k0 + m) + 1.0) * dt
-                    arrs = _base_arrays(base, np.concatenate([nodes_t[:nn], t_ends]), lever)
-                    e_mat = np.ascontiguousarray(arrs[0][nn:])
-                vec = vec_all[:nn]
-                cut = [(node_ptr[a], node_ptr[b]) for a, b in halves]
-                _halves(gpool, [(base_vectors_kernel, *(x[a:b] for x in arrs), lever, *geo, vec[a:b])
-                                for a, b in cut if b > a])
-            else:
-                vec, e_mat = static_vec, e_mat_buf[:m]
-                e_mat[:] = static_mat                 # contiguous: one compiled version of the kernel
-            _halves(gpool, [
-                (ideal_kernel, k0 + a, b - a, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr[a:], seg_first[a:],
-                 timeline.t0, kinds, timeline.rate, axes, mat_bs0_all, coil, ph_start, ph_n, ph_t, ph_c,
-                 prof_idx, prof_dur, prof_angle, base is not None, vec, e_mat[a:], integ[a:b], q[sl][a:b],
-                 lab[sl][a:b], turn[sl][a:b], seg_labels, seg_turn, scratch[a:b])
-                for a, b in halves if b > a])
+            qpath.ideal(k0, m, integ[:m], q[sl], lab[sl], turn[sl])
             errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
                           am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
         else:
@@ -716,8 +557,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if progress is not None:
             progress(k0 + m, n)
     pool.shutdown()
-    if general and gpool is not None:
-        gpool.shutdown()
+    if general:
+        qpath.close()
     meta = {
         "site": {"lat": site.lat, "lon": site.lon, "alt": site.alt},
         "date": scenario.date.isoformat(),

@@ -94,38 +94,48 @@ def test_zero_motion_reproduces_the_static_simulator():
     assert np.array_equal(a.label, b.label) and np.array_equal(a.turn, b.turn)
 
 
-def test_compiled_moored_state_is_the_motion_model():
-    """The simulator's evaluator of a moored ship (block phasors, rins_cal.kinematics.
-    moored_nodes_kernel) against MooredMotion.state (numpy; dw_nb_b now given analytically
-    and checked by differences above): at the Gauss-Legendre nodes of whole samples, at the
-    nodes of a sample cut in two (evaluated from their times) and at the sample ends, late
-    in a run (blocks carried from the start), for one sinusoid a channel and a sea state."""
-    from rins_cal.kinematics import GL_X, PHASOR_BLOCK, moored_nodes_kernel
-    from rins_cal.simulate import _MooredPhasors
+class _AsGeneric:
+    """A base motion seen only through the BaseMotion protocol: the simulator then takes its
+    node-array path (the motion's numpy ``state`` at every node) instead of the one-pass kernel."""
 
-    dt, m = 0.01, 1000
-    for mot in (_motion(), load_motion("sea-state-4").with_mean(np.eye(3))):
-        ph = _MooredPhasors(mot, dt)
-        k0 = 137 * PHASOR_BLOCK                       # 350 s into the run
-        ph.anchors_for(0, k0 // PHASOR_BLOCK - 1)
-        counts = np.full(m, 3)
-        counts[500] = 6                               # sample 500 cut at its middle
-        node_ptr = np.concatenate([[0], np.cumsum(counts)])
-        ks = k0 + np.arange(m)
-        t = [((k + 0.5 + GL_X / 2) * dt) if c == 3 else
-             np.concatenate([(k + 0.25 + GL_X / 4) * dt, (k + 0.75 + GL_X / 4) * dt]) for k, c in zip(ks, counts)]
-        t = np.concatenate(t)
-        nn = len(t)
-        out = tuple(np.empty(sh) for sh in ((nn, 3, 3),) + ((nn, 3),) * 5)
-        e_mat = np.empty((m, 3, 3))
-        moored_nodes_kernel(k0, m, node_ptr, t, dt, ph.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK),
-                            ph.steps, ph.offsets, ph.amp, ph.omega, ph.phase, ph.start, ph.mean, ph.hm, *out, e_mat,
-                            np.empty((m, 6 + len(ph.amp), 3)))
-        st = mot.state(t)
-        # 350 s carries 6e-14 s of rounding in a time value: the reference's own phases are that uncertain
-        for a, b in zip(out, (st.mat_nb, st.w_nb_b, st.dw_nb_b, st.pos_n, st.vel_n, st.acc_n)):
-            assert np.abs(a - b).max() <= 1e-13 * max(1.0, np.abs(b).max())
-        assert np.abs(e_mat - mot.state((ks + 1.0) * dt).mat_nb).max() < 1e-13
+    def __init__(self, motion):
+        self.motion, self.lever_b = motion, motion.lever_b
+
+    def state(self, t):
+        return self.motion.state(t)
+
+
+@pytest.mark.parametrize("which", ["one sinusoid a channel", "sea state", "turntable base"])
+def test_one_pass_kernel_is_the_motion_model(which):
+    """The one-pass kernel (rins_cal.kinematics.quadrature_kernel: block phasors, trigonometry
+    by reference angles, the end attitude as a quaternion product) against the node-array path
+    fed by the motion's own numpy ``state`` (MooredMotion.state, TurntableBase.state: a sine per
+    component and node), on ramped turns (samples cut at phase and segment boundaries), 350 s
+    into the run (phasor blocks carried from the start): increments and attitudes to 1e-13 of
+    their size, the reference's own uncertainty (a time of 350 s carries 6e-14 s of rounding,
+    a phase 3e-14 rad)."""
+    from rins_cal.turntable import Turntable, TurntableBase
+
+    sc = load_scenario("jo2023").with_(rate_hz=100.0)
+    if which == "turntable base":
+        mot = TurntableBase(mat_nb0=sc.mat_nb, drift=np.array([2.0, -1.0, 0.5]) * units.ARCSEC / 3600,
+                            amp=np.array([[3.0, 1.0], [2.0, 0.5], [1.0, 0.2]]) * units.ARCSEC,
+                            freq=[[0.3, 2.0], [0.7, 3.0], [1.1, 0.0]], phase=[[0.1, 1.0], [0.2, 2.0], [0.3, 0.5]],
+                            lever_b=[0.1, -0.2, 0.3])
+    else:
+        mot = (_motion() if which == "one sinusoid a channel" else load_motion("sea-state-4")).with_mean(sc.mat_nb)
+    tt = Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC)
+    tl = sc.scheme.timeline(420.0, turntable=tt)
+    kw = dict(duration=420.0, timeline=tl, field_n=np.array([2e-5, 3e-5, -4e-5]))
+    a = simulate(sc, SensorErrors(), base=mot, **kw)
+    b = simulate(sc, SensorErrors(), base=_AsGeneric(mot), **kw)
+    late = slice(35000, None)
+    for k in ("dtheta", "dv"):
+        x, y = getattr(a, k)[late], getattr(b, k)[late]
+        assert np.abs(x - y).max() <= 1e-13 * np.abs(y).max(), k
+    assert np.abs(mat_to_rotvec(quat_to_mat(a.q_ns) @ np.swapaxes(quat_to_mat(b.q_ns), 1, 2))).max() < 1e-13
+    assert np.array_equal(a.label, b.label) and np.array_equal(a.turn, b.turn)
+    assert np.all(a.q_ns[:, 0] >= 0) and np.abs(np.linalg.norm(a.q_ns, axis=1) - 1).max() < 1e-15
 
 
 def test_one_fast_path_agrees_with_the_dense_kinematics():
