@@ -33,14 +33,20 @@ integrand, 1e-24 for 6 deg/s at 100 Hz, below 1e-21 m/s for a ship rolling 5 deg
 (checked against ``solve_ivp`` and 20-point Gauss-Legendre at 20 Hz to 1e-15,
 ``tests/test_turntable.py``). The attitude at the end of each interval is the exact one.
 
-Kernels: :func:`nodes_kernel` (the nodes), the base state at the nodes (a moored ship by
-:func:`moored_nodes_kernel`, block phasors, no sine per component and node; any other
-motion through its ``state``), :func:`base_vectors_kernel` (the physics above),
-:func:`ideal_kernel` (the gimbal and the quadrature), :func:`errors_kernel` (the sensor
-errors, in sample order). The first three compute every sample (node) alone and release the
-GIL: the simulator runs them on two halves of a chunk on two threads, and the data do not
-depend on the number of threads (numba's ``prange`` would do the same but triples the
-compile time).
+Kernels. A static base, a moored ship (:class:`rins_cal.moored.MooredMotion`) and a turntable
+base (:class:`rins_cal.turntable.TurntableBase`) take :func:`quadrature_kernel`: one pass a
+sample, the base state at each node by block phasors (no sine per sinusoid and node), its
+base-frame vectors, the gimbal rotation and the end attitude computed where they are used,
+nothing stored per node. Any other base motion takes the node arrays: :func:`nodes_kernel`
+(the nodes), its ``state`` at them, :func:`base_vectors_kernel` (the physics above),
+:func:`ideal_kernel` (the gimbal and the quadrature); the two agree to round-off
+(``tests/test_moored.py``). :func:`errors_kernel` applies the sensor errors in sample order.
+The kinematic kernels compute every sample alone and release the GIL:
+:class:`QuadraturePath` runs them on two halves of a chunk on two threads, and the data do
+not depend on the number of threads (numba's ``prange`` would do the same but triples the
+compile time). In the hot loop no array is rebound or passed through a branchy inline
+helper: numba's reference counts then stay out of it (atomic operations on arrays both
+threads share cost more than the arithmetic).
 """
 from __future__ import annotations
 

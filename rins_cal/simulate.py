@@ -33,7 +33,6 @@ from .sensors import SensorErrors, run_rng
 from .processes import ProcessState, TriadProcess, process_kernel, quantise
 from .thermal_paper import PaperThermal
 from .config import InputError
-from . import earth
 from .kinematics import QuadraturePath, errors_kernel
 from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase

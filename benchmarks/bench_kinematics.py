@@ -1,0 +1,109 @@
+"""Throughput of the simulator's quadrature path (rins_cal.kinematics) against its closed form.
+
+    PYTHONPATH=. python benchmarks/bench_kinematics.py [--hours 1] [--repeat 3] [--threads 2]
+
+The quadrature path integrates the angular rate and specific force along each sample by
+3-point Gauss-Legendre (rins_cal.kinematics.quadrature_kernel: base state, base-frame
+vectors, gimbal rotation and end attitude in one pass a sample). It is timed on:
+
+* (r) the paper's static base with ramped jerk-limited turns and a non-orthogonal inner
+  axis (3 deg/s^2, 6 deg/s^3, 5 arcsec);
+* (b) the same plus a wobbling, drifting turntable base (bench_simulate's case (b));
+* (m) the moored ship ``moored-5deg-8s`` (5 deg roll at 8 s, pitch, yaw, heave, surge,
+  sway, 4.5 m lever arm) on the constant-rate table;
+* (s) the random sea ``sea-state-4`` (32 sinusoids a channel, 192 in all).
+
+each with the jo2023 errors plus accelerometer white noise (the errors kernel and its 6
+normal draws a sample are part of the figure) and, to isolate the kinematics, without
+errors. The reference in the same run is the closed-form path (static base, constant-rate
+turns) with the same errors. The row "kernel" is the quadrature kernel alone on one thread
+(``QuadraturePath.ideal``), in ns a sample. The data do not depend on ``--threads``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+from _timing import best_of
+
+from rins_cal import units
+from rins_cal.kinematics import QuadraturePath
+from rins_cal.moored import load_motion
+from rins_cal.scenario import load_scenario
+from rins_cal.sensors import SensorErrors
+from rins_cal.simulate import _phase_tables, simulate
+from rins_cal.turntable import Turntable, TurntableBase
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--hours", type=float, default=1.0, help="simulated duration (default 1 h)")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions, best is kept (default 3)")
+    ap.add_argument("--threads", type=int, default=2, help="simulator threads (default 2)")
+    args = ap.parse_args(argv)
+    sc = load_scenario("jo2023")
+    field = sc.field_n()
+    duration = args.hours * units.HOUR
+    n = int(round(duration * sc.rate_hz))
+    table = sc.errors.__class__(**{**sc.errors.__dict__, "accel_vrw": 0.001 * units.M_PER_S_PER_SQRT_H})
+    errs = table.draw(sc.seed, 0)
+    ramps = Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC)
+    wobble = TurntableBase(mat_nb0=sc.mat_nb, drift=[0.5 * units.ARCSEC_PER_H, -0.3 * units.ARCSEC_PER_H, 0.0],
+                           amp=[1 * units.ARCSEC, 0.7 * units.ARCSEC, 0.2 * units.ARCSEC], freq=[0.2, 0.35, 0.5])
+    cases = [("(r) ramped turns, non-orthogonal axis, static base", ramps, None),
+             ("(b) ... and a wobbling, drifting base", ramps, wobble),
+             ("(m) moored-5deg-8s", None, load_motion("moored-5deg-8s")),
+             ("(s) sea-state-4 (192 sinusoids)", None, load_motion("sea-state-4"))]
+    th = args.threads
+
+    def run(errors, tt=None, base=None, d=duration):
+        return simulate(sc, errors, duration=d, field_n=field, turntable=tt, base=base, threads=th)
+
+    print(f"quadrature path: {args.hours:g} h at {sc.rate_hz:g} Hz = {n} samples, jo2023 16-position scheme, "
+          f"best of {args.repeat}, {th} thread(s); load average at the start "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
+    print("| case | errors | samples/s (wall) | samples/s (CPU) | wall | x closed form | kernel, 1 thread |")
+    print("|---|---|---|---|---|---|---|")
+    run(errs, d=60.0)
+    ref = best_of(lambda: run(errs), args.repeat)
+    print(f"| reference: closed form (static base, constant-rate turns) | jo2023 + VRW | {n / ref.wall / 1e6:.2f} M | "
+          f"{n / ref.cpu / 1e6:.2f} M | {ref.wall:.3f} s | 1 | |")
+    for label, tt, base in cases:
+        tl = sc.scheme.timeline(duration, turntable=tt)
+        for name, e in (("jo2023 + VRW", errs), ("none", SensorErrors())):
+            run(e, tt, base, 60.0)
+            t = best_of(lambda: run(e, tt, base), args.repeat)
+            ker = ""
+            if name == "none":
+                ker = f"{_kernel_ns(sc, tl, base, field, args.repeat):.0f} ns"
+            print(f"| {label} | {name} | {n / t.wall / 1e6:.2f} M | {n / t.cpu / 1e6:.2f} M | {t.wall:.3f} s | "
+                  f"{t.wall / ref.wall:.2f} | {ker} |")
+    print(f"target (issues 8, 11): 5 M samples/s; load average at the end "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+def _kernel_ns(sc, tl, base, field, repeat, m=1 << 16):
+    """CPU time of the quadrature kernel alone on one thread, ns a sample, over 4 chunks."""
+    site = sc.site
+    if base is not None and hasattr(base, "with_mean"):
+        base = base.with_mean(sc.mat_nb)
+    mat_nb = sc.mat_nb
+    g = site.g_n
+    vecs = np.stack([mat_nb.T @ site.w_ie_n, -mat_nb.T @ g, mat_nb.T @ field, mat_nb.T @ (g / np.linalg.norm(g))])
+    lever = np.zeros(3) if base is None else base.lever_b
+    integ, q = np.empty((m, 4, 3)), np.empty((m, 4))
+    lab, turn = np.empty(m, np.int8), np.empty(m, np.int16)
+    best = float("inf")
+    for _ in range(max(1, repeat)):
+        qp = QuadraturePath(tl, _phase_tables(tl), base, vecs, mat_nb, lever, site, field, sc.dt, m, 1)
+        t0 = time.thread_time()
+        for k0 in range(0, 4 * m, m):
+            qp.ideal(k0, m, integ, q, lab, turn)
+        best = min(best, time.thread_time() - t0)
+    return best / (4 * m) * 1e9
+
+
+if __name__ == "__main__":
+    main()
