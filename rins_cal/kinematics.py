@@ -679,6 +679,21 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
     tot = np.zeros((4, 3))
     nq = gl_x.shape[0]
     nch = 6 if bkind == 1 else 3
+    # a base that turns about a fixed centre with the IMU on it (a turntable base without lever
+    # arm): the IMU stays at the site, its n-frame vectors are the site's (computed once, by
+    # the same formulas, so the same numbers)
+    centre_fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
+    vn0 = np.zeros((4, 3))
+    if centre_fixed:
+        for a in range(3):
+            for c in range(3):
+                smat[0, a, c] = 1.0 if a == c else 0.0
+            sw[0, a] = 0.0
+            sdw[0, a] = 0.0
+        _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
+        for v in range(4):
+            for c in range(3):
+                vn0[v, c] = vb[0, v, c]
     qn0 = q_nb0[0]; qn1 = q_nb0[1]; qn2 = q_nb0[2]; qn3 = q_nb0[3]
     for j in range(m):
         k = k0 + j
@@ -782,8 +797,16 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                                 _moored_from_channels(ch, sc, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
                             else:
                                 _wobble_from_channels(ch, sc, mean, 0, smat, sw, sdw)
-                            _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0,
-                                        field_n, vb, 0)
+                            if centre_fixed:
+                                # no translation, no lever arm: the site's vectors turned into b
+                                for a in range(3):
+                                    for v in range(4):
+                                        vb[0, v, a] = smat[0, 0, a] * vn0[v, 0] + smat[0, 1, a] * vn0[v, 1] \
+                                            + smat[0, 2, a] * vn0[v, 2]
+                                    vb[0, 0, a] += sw[0, a]
+                            else:
+                                _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0,
+                                            n0c0, field_n, vb, 0)
                         s = 0.0
                         cth = 1.0
                         dth = 0.0
