@@ -81,6 +81,48 @@ def _phase_of(tau, p, ph_start, ph_n, ph_t):
     return i
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _piece(seg, ph, t, ta, tb, dt, t0s, durs, prof_idx, ph_start, ph_n, ph_t):
+    """The piece ``[t, t_hi]`` of the sample ``[ta, tb]`` inside segment ``seg`` and its phase
+    ``ph`` (-1: not in a ramped turn): ``(t_hi, h, cut_phase)``, h its length (dt exactly for a
+    whole sample: tb - ta loses digits late in a run), cut_phase whether a phase boundary ends
+    it. The arrays are read in one straight block (numba then drops their reference counts)."""
+    p = max(prof_idx[seg], 0)
+    last_ph = ph_start[p] + ph_n[p] - 1
+    s_end = t0s[seg] + durs[seg]
+    bnd = t0s[seg] + ph_t[min(max(ph, 0) + 1, ph_t.shape[0] - 1)]
+    lim = s_end if seg + 1 < t0s.shape[0] else 1e300
+    cut_phase = False
+    if 0 <= ph < last_ph and bnd < lim:
+        lim = bnd
+        cut_phase = True
+    t_hi = lim
+    h = lim - t
+    if tb <= lim:
+        t_hi = tb
+        h = dt if t == ta else tb - t
+    return t_hi, h, cut_phase
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _next_piece(seg, ph, cut_phase, nseg, kinds, prof_idx, ph_start):
+    """Segment and phase of the piece after one ending at a phase boundary (``cut_phase``) or
+    at a segment end: ``(seg, ph, past_the_last_segment)``. Arrays read in one straight block."""
+    nxt = min(seg + 1, nseg - 1)
+    p = prof_idx[nxt]
+    pf = ph_start[max(p, 0)]
+    ph_first = pf if kinds[nxt] != 0 and p >= 0 else -1
+    past = False
+    if cut_phase:
+        ph += 1
+    elif seg + 1 >= nseg:
+        past = True
+    else:
+        seg = nxt
+        ph = ph_first
+    return seg, ph, past
+
+
 @numba.njit(cache=True, nogil=True)
 def nodes_kernel(k0, m, dt, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t, gl_x, gl_w,
                  nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg_first, seg_state):
@@ -102,22 +144,7 @@ def nodes_kernel(k0, m, dt, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t, gl
         if kinds[seg] != 0 and prof_idx[seg] >= 0:
             ph = _phase_of(t - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
         while True:
-            s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
-            lim = s_end
-            cut_phase = False
-            if ph >= 0:
-                p = prof_idx[seg]
-                if ph < ph_start[p] + ph_n[p] - 1:
-                    b = t0s[seg] + ph_t[ph + 1]
-                    if b < lim:
-                        lim = b
-                        cut_phase = True
-            if tb <= lim:
-                t_hi = tb
-                h = dt if t == ta else tb - t
-            else:
-                t_hi = lim
-                h = t_hi - t
+            t_hi, h, cut_phase = _piece(seg, ph, t, ta, tb, dt, t0s, durs, prof_idx, ph_start, ph_n, ph_t)
             if h > 0.0:
                 half = 0.5 * h
                 mid = t + half
@@ -130,15 +157,9 @@ def nodes_kernel(k0, m, dt, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t, gl
             if t_hi >= tb:
                 break
             t = t_hi
-            if cut_phase:
-                ph += 1
-            else:
-                if seg + 1 >= nseg:
-                    break
-                seg += 1
-                ph = -1
-                if kinds[seg] != 0 and prof_idx[seg] >= 0:
-                    ph = ph_start[prof_idx[seg]]
+            seg, ph, past = _next_piece(seg, ph, cut_phase, nseg, kinds, prof_idx, ph_start)
+            if past:
+                break
         node_ptr[j + 1] = nn
     seg_state[0] = seg
     return nn
@@ -176,29 +197,32 @@ def _angle(seg, ph, t, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_a
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _quat(m, qa, j):
-    """``qa[j]``: the unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd)."""
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr >= m[0, 0] and tr >= m[1, 1] and tr >= m[2, 2]:
+def _quat(ms, i, qa, j):
+    """``qa[j]``: the unit quaternion (w, x, y, z), w >= 0, of the rotation matrix ``ms[i]``
+    (Shepperd). The arrays are read and written in straight blocks, the branches work on
+    scalars (numba then drops the arrays' reference counts)."""
+    m00 = ms[i, 0, 0]; m01 = ms[i, 0, 1]; m02 = ms[i, 0, 2]
+    m10 = ms[i, 1, 0]; m11 = ms[i, 1, 1]; m12 = ms[i, 1, 2]
+    m20 = ms[i, 2, 0]; m21 = ms[i, 2, 1]; m22 = ms[i, 2, 2]
+    tr = m00 + m11 + m22
+    if tr >= m00 and tr >= m11 and tr >= m22:
         s = math.sqrt(1.0 + tr) * 2.0
-        qa[j, 0] = 0.25 * s; qa[j, 1] = (m[2, 1] - m[1, 2]) / s
-        qa[j, 2] = (m[0, 2] - m[2, 0]) / s; qa[j, 3] = (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
-        qa[j, 0] = (m[2, 1] - m[1, 2]) / s; qa[j, 1] = 0.25 * s
-        qa[j, 2] = (m[0, 1] + m[1, 0]) / s; qa[j, 3] = (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] >= m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
-        qa[j, 0] = (m[0, 2] - m[2, 0]) / s; qa[j, 1] = (m[0, 1] + m[1, 0]) / s
-        qa[j, 2] = 0.25 * s; qa[j, 3] = (m[1, 2] + m[2, 1]) / s
+        q0 = 0.25 * s; q1 = (m21 - m12) / s; q2 = (m02 - m20) / s; q3 = (m10 - m01) / s
+    elif m00 >= m11 and m00 >= m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2.0
+        q0 = (m21 - m12) / s; q1 = 0.25 * s; q2 = (m01 + m10) / s; q3 = (m02 + m20) / s
+    elif m11 >= m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2.0
+        q0 = (m02 - m20) / s; q1 = (m01 + m10) / s; q2 = 0.25 * s; q3 = (m12 + m21) / s
     else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
-        qa[j, 0] = (m[1, 0] - m[0, 1]) / s; qa[j, 1] = (m[0, 2] + m[2, 0]) / s
-        qa[j, 2] = (m[1, 2] + m[2, 1]) / s; qa[j, 3] = 0.25 * s
-    sg = -1.0 if qa[j, 0] < 0 else 1.0
-    nrm = math.sqrt(qa[j, 0] * qa[j, 0] + qa[j, 1] * qa[j, 1] + qa[j, 2] * qa[j, 2] + qa[j, 3] * qa[j, 3])
-    for i in range(4):
-        qa[j, i] *= sg / nrm
+        s = math.sqrt(1.0 + m22 - m00 - m11) * 2.0
+        q0 = (m10 - m01) / s; q1 = (m02 + m20) / s; q2 = (m12 + m21) / s; q3 = 0.25 * s
+    sg = -1.0 if q0 < 0 else 1.0
+    f = sg / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    qa[j, 0] = q0 * f
+    qa[j, 1] = q1 * f
+    qa[j, 2] = q2 * f
+    qa[j, 3] = q3 * f
 
 
 # WGS-84 constants of rins_cal.earth, as plain floats for the kernels
@@ -404,7 +428,7 @@ def ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg
         for a in range(3):
             for cc in range(3):
                 mat_ns[a, cc] = e_mat[j, a, 0] * mat_bs[0, cc] + e_mat[j, a, 1] * mat_bs[1, cc] + e_mat[j, a, 2] * mat_bs[2, cc]
-        _quat(mat_ns, q_out, j)
+        _quat(scratch[j], 1, q_out, j)
         lab_out[j] = seg_labels[seg] if seg == seg_first[j] else -1
         turn_out[j] = seg_turn[seg]
 
@@ -485,8 +509,8 @@ def _moored_from_channels(ch, sc, mean, hm, n, mat, w, dw, pos, vel, acc):
     ``w_nb_b = Ry^T (Rx^T e3 (-yaw') + e1 pitch') + e2 roll'`` and its derivative, the centre's
     displacement ``hm (sway, surge, heave)`` and its derivatives (``hm`` the mean heading's
     rotation), at row n, from the six channels ``ch`` (yaw, pitch, roll, sway, surge, heave)
-    x (value, first and second derivative), ``sc`` the (sine, cosine) of the three angles. With
-    ``w`` of length 0 only the attitude."""
+    x (value, first and second derivative), ``sc`` the (sine, cosine) of the three angles.
+    Straight-line code (no branch: numba then drops the arrays' reference counts)."""
     sy = sc[0, 0]; cy = sc[0, 1]
     sp = sc[1, 0]; cp = sc[1, 1]
     sr = sc[2, 0]; cr = sc[2, 1]
@@ -502,8 +526,6 @@ def _moored_from_channels(ch, sc, mean, hm, n, mat, w, dw, pos, vel, acc):
         mat[n, a, 0] = mean[a, 0] * e00 + mean[a, 1] * e10 + mean[a, 2] * e20
         mat[n, a, 1] = mean[a, 0] * e01 + mean[a, 1] * e11 + mean[a, 2] * e21
         mat[n, a, 2] = mean[a, 0] * e02 + mean[a, 1] * e12 + mean[a, 2] * e22
-    if w.shape[0] == 0:
-        return
     yd = ch[0, 1]; pd = ch[1, 1]; rd = ch[2, 1]
     ydd = ch[0, 2]; pdd = ch[1, 2]; rdd = ch[2, 2]
     # a = Rx^T e3 (-yd) = (0, sp, cp) (-yd); b = a + e1 pd; w = Ry^T b + e2 rd
@@ -534,8 +556,7 @@ def _wobble_from_channels(ch, sc, mat0, n, mat, w, dw):
     """The formulas of :class:`rins_cal.turntable.TurntableBase`: attitude
     ``mat0 Rx(e1) Ry(e2) Rz(e3)``, rate ``w = Rz^T (Ry^T e1' x + e2' y) + e3' z`` in b and its
     derivative, at row n, from the three channels ``ch`` (e1, e2, e3) x (value, first and
-    second derivative), ``sc`` the (sine, cosine) of the angles. With ``w`` of length 0 only the
-    attitude."""
+    second derivative), ``sc`` the (sine, cosine) of the angles. Straight-line code."""
     s1 = sc[0, 0]; c1 = sc[0, 1]
     s2 = sc[1, 0]; c2 = sc[1, 1]
     s3 = sc[2, 0]; c3 = sc[2, 1]
@@ -547,8 +568,6 @@ def _wobble_from_channels(ch, sc, mat0, n, mat, w, dw):
         mat[n, i, 0] = mat0[i, 0] * r00 + mat0[i, 1] * r10 + mat0[i, 2] * r20
         mat[n, i, 1] = mat0[i, 0] * r01 + mat0[i, 1] * r11 + mat0[i, 2] * r21
         mat[n, i, 2] = mat0[i, 0] * r02 + mat0[i, 1] * r12 + mat0[i, 2] * r22
-    if w.shape[0] == 0:
-        return
     d0 = ch[0, 1]; d1 = ch[1, 1]; d2 = ch[2, 1]
     # u1 = Ry^T x e1' (in the frame after Ry) = e1' (c2, 0, s2); v = u1 + e2' y ; w = Rz^T v + e3' z
     vx = d0 * c2
@@ -674,7 +693,6 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
     vb = np.empty((1, 4, 3))
     vb[:] = vec0[0]
     qe = np.empty((1, 4))
-    no = np.empty((0, 3))
     acc = np.zeros((4, 3))
     tot = np.zeros((4, 3))
     nq = gl_x.shape[0]
@@ -715,10 +733,10 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
             for c in range(3):
                 sce[c, 0], sce[c, 1] = _sincos(ch[c, 0])
             if bkind == 1:
-                _moored_from_channels(ch, sce, mean, hm, 0, smat, no, no, no, no, no)
+                _moored_from_channels(ch, sce, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
             else:
-                _wobble_from_channels(ch, sce, mean, 0, smat, no, no)
-            _quat(smat[0], qe, 0)
+                _wobble_from_channels(ch, sce, mean, 0, smat, sw, sdw)
+            _quat(smat, 0, qe, 0)
             qn0 = qe[0, 0]; qn1 = qe[0, 1]; qn2 = qe[0, 2]; qn3 = qe[0, 3]
         for v in range(4):
             for c in range(3):
@@ -731,23 +749,7 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
         ch_e = 1.0
         end_done = False
         while True:
-            # the piece [t, t_hi] of the sample inside one segment and one phase (nodes_kernel)
-            s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
-            lim = s_end
-            cut_phase = False
-            if ph >= 0:
-                p = prof_idx[seg]
-                if ph < ph_start[p] + ph_n[p] - 1:
-                    bnd = t0s[seg] + ph_t[ph + 1]
-                    if bnd < lim:
-                        lim = bnd
-                        cut_phase = True
-            if tb <= lim:
-                t_hi = tb
-                h = dt if t == ta else tb - t
-            else:
-                t_hi = lim
-                h = t_hi - t
+            t_hi, h, cut_phase = _piece(seg, ph, t, ta, tb, dt, t0s, durs, prof_idx, ph_start, ph_n, ph_t)
             whole = t == ta and t_hi == tb
             if h > 0.0:
                 half = 0.5 * h
@@ -846,15 +848,9 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
             if t_hi >= tb:
                 break
             t = t_hi
-            if cut_phase:
-                ph += 1
-            else:
-                if seg + 1 >= nseg:
-                    break
-                seg += 1
-                ph = -1
-                if kinds[seg] != 0 and prof_idx[seg] >= 0:
-                    ph = ph_start[prof_idx[seg]]
+            seg, ph, past = _next_piece(seg, ph, cut_phase, nseg, kinds, prof_idx, ph_start)
+            if past:
+                break
         for v in range(4):
             for c in range(3):
                 integ_out[j, v, c] = tot[v, c]

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from .kinematics import _wobble_from_channels
 from .motion import BaseState
 from .rotation import AXES, axis_rotation
 
@@ -342,54 +343,25 @@ class TurntableBase:
 @numba.njit(cache=True, nogil=True)
 def _base_kernel(t, mat0, drift, amp, omega, phase, mat, w, dw):
     """Attitude R0 Rx(e1) Ry(e2) Rz(e3), rate w = Rz^T (Ry^T e1' x + e2' y) + e3' z in b,
-    and its derivative, at each time."""
+    and its derivative, at each time: the angles by a sine per sinusoid (the simulator's
+    kernel carries phasors instead; the two are compared in ``tests/test_moored.py``), the
+    formulas :func:`rins_cal.kinematics._wobble_from_channels`."""
     k = amp.shape[1]
-    e = np.zeros(3)
-    de = np.zeros(3)
-    dde = np.zeros(3)
+    ch = np.zeros((3, 3))
+    sc = np.zeros((3, 2))
     for n in range(t.shape[0]):
         tt = t[n]
         for i in range(3):
-            e[i] = drift[i] * tt
-            de[i] = drift[i]
-            dde[i] = 0.0
+            ch[i, 0] = drift[i] * tt
+            ch[i, 1] = drift[i]
+            ch[i, 2] = 0.0
             for q in range(k):
                 arg = omega[i, q] * tt + phase[i, q]
                 s = math.sin(arg)
                 c = math.cos(arg)
-                e[i] += amp[i, q] * s
-                de[i] += amp[i, q] * omega[i, q] * c
-                dde[i] -= amp[i, q] * omega[i, q] ** 2 * s
-        c1 = math.cos(e[0]); s1 = math.sin(e[0])
-        c2 = math.cos(e[1]); s2 = math.sin(e[1])
-        c3 = math.cos(e[2]); s3 = math.sin(e[2])
-        # Rx Ry Rz
-        r00 = c2 * c3; r01 = -c2 * s3; r02 = s2
-        r10 = c1 * s3 + s1 * s2 * c3; r11 = c1 * c3 - s1 * s2 * s3; r12 = -s1 * c2
-        r20 = s1 * s3 - c1 * s2 * c3; r21 = s1 * c3 + c1 * s2 * s3; r22 = c1 * c2
-        for i in range(3):
-            mat[n, i, 0] = mat0[i, 0] * r00 + mat0[i, 1] * r10 + mat0[i, 2] * r20
-            mat[n, i, 1] = mat0[i, 0] * r01 + mat0[i, 1] * r11 + mat0[i, 2] * r21
-            mat[n, i, 2] = mat0[i, 0] * r02 + mat0[i, 1] * r12 + mat0[i, 2] * r22
-        # u1 = Ry^T x e1' (in the frame after Ry) = e1' (c2, 0, s2)
-        u1x = de[0] * c2
-        u1z = de[0] * s2
-        # v = u1 + e2' y ; w = Rz^T v + e3' z
-        vx = u1x
-        vy = de[1]
-        vz = u1z
-        w[n, 0] = c3 * vx + s3 * vy
-        w[n, 1] = -s3 * vx + c3 * vy
-        w[n, 2] = vz + de[2]
-        # derivatives: d(u1) = e1'' (c2, 0, s2) - e2' y x u1 ; y x (a, 0, c) = (c, 0, -a)
-        du_x = dde[0] * c2 - de[1] * u1z
-        du_z = dde[0] * s2 + de[1] * u1x
-        dvx = du_x
-        dvy = dde[1]
-        dvz = du_z
-        # d(Rz^T v) = Rz^T dv - e3' z x (Rz^T v) ; z x (a, b, c) = (-b, a, 0)
-        px = c3 * vx + s3 * vy
-        py = -s3 * vx + c3 * vy
-        dw[n, 0] = c3 * dvx + s3 * dvy + de[2] * py
-        dw[n, 1] = -s3 * dvx + c3 * dvy - de[2] * px
-        dw[n, 2] = dvz + dde[2]
+                ch[i, 0] += amp[i, q] * s
+                ch[i, 1] += amp[i, q] * omega[i, q] * c
+                ch[i, 2] -= amp[i, q] * omega[i, q] ** 2 * s
+            sc[i, 0] = math.sin(ch[i, 0])
+            sc[i, 1] = math.cos(ch[i, 0])
+        _wobble_from_channels(ch, sc, mat0, n, mat, w, dw)
