@@ -46,7 +46,9 @@ The kinematic kernels compute every sample alone and release the GIL:
 not depend on the number of threads (numba's ``prange`` would do the same but triples the
 compile time). In the hot loop no array is rebound or passed through a branchy inline
 helper: numba's reference counts then stay out of it (atomic operations on arrays both
-threads share cost more than the arithmetic).
+threads share cost more than the arithmetic). The large helpers (:func:`_channels`, the
+channel-to-state formulas, :func:`_vectors_of`) are called, not inlined: the kernel then
+compiles in about 30 s CPU instead of 45 (cold cache), for the same numbers.
 """
 from __future__ import annotations
 
@@ -235,7 +237,7 @@ _GE = earth.GAMMA_E
 _KS = earth.K_SOMIGLIANA
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _vectors_of(b_mat, b_w, b_dw, b_pos, b_vel, b_acc, i, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
                 out, o):
     """:func:`base_vectors_kernel` for the base state ``b_*[i]`` into ``out[o]``."""
@@ -503,7 +505,7 @@ def _sincos(x):
     return s, c
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _moored_from_channels(ch, sc, mean, hm, n, mat, w, dw, pos, vel, acc):
     """The formulas of ``MooredMotion.state``: ``mat_nb = mean Rz(-yaw) Rx(pitch) Ry(roll)``,
     ``w_nb_b = Ry^T (Rx^T e3 (-yaw') + e1 pitch') + e2 roll'`` and its derivative, the centre's
@@ -551,7 +553,7 @@ def _moored_from_channels(ch, sc, mean, hm, n, mat, w, dw, pos, vel, acc):
         acc[n, a] = hm[a, 0] * ch[3, 2] + hm[a, 1] * ch[4, 2] + hm[a, 2] * ch[5, 2]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _wobble_from_channels(ch, sc, mat0, n, mat, w, dw):
     """The formulas of :class:`rins_cal.turntable.TurntableBase`: attitude
     ``mat0 Rx(e1) Ry(e2) Rz(e3)``, rate ``w = Rz^T (Ry^T e1' x + e2' y) + e3' z`` in b and its
@@ -608,7 +610,7 @@ def _sincos_near(x, sr, cr, dx):
     return sr * c + cr * s, cr * c - sr * s
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _channels(P, ch, q, tau, whole, end, steps, offsets, camp, comega, cstart, cdrift, t, nch):
     """Values and first two derivatives of channels 0 .. nch-1 into ``ch`` (rows: channel;
     columns: value, first, second derivative) at the time ``t`` = sample start + ``tau``, from
