@@ -49,6 +49,8 @@ import importlib.util
 import io
 import json
 import math
+import os
+import shutil
 import threading
 import time
 from dataclasses import dataclass, field, fields, replace
@@ -65,14 +67,14 @@ from .linear import second_moment
 from . import sources as _src
 from .sensors import (N_PARAMS, PARAM_BLOCKS, SOURCE_BLOCKS, SOURCES, ErrorTable, from_vector,
                       repeatability_covariance, run_rng)
-from .simulate import NOISE_STREAM
+from .linear.engine import NOISE_STREAM
 
 __all__ = [
     "PAPER_TABLE5", "PAPER_TABLE6", "PAPER_TABLE7", "PAPER_SWEEPS", "SOURCE_INFO", "BUDGET_SOURCES",
     "Case", "Curves", "RowResult", "Budget", "SweepPoint", "Sweep", "ResultCache",
     "budget_cases", "evaluate", "run_budget", "sweep_cases", "run_sweep",
     "restrict_to", "paper_weights", "paper_weight_check", "magnitude", "magnitude_text",
-    "load_param_cov", "init_attitude_cov", "scenario_summary", "engine_for", "set_magnitude", "ALL",
+    "load_param_cov", "init_attitude_cov", "scenario_summary", "engine_for", "set_magnitude", "ALL", "EngineStore",
 ]
 
 # ---------------------------------------------------------------- the paper's numbers
@@ -408,8 +410,10 @@ def _scenario_digest(scenario: Scenario) -> str:
     return _digest(_scenario_key(scenario))
 
 
-def _engine(scenario: Scenario, output_step: float, factory=None) -> _EngineSlot:
-    """The engine of a scenario, built once per process (and per worker process)."""
+def _engine(scenario: Scenario, output_step: float, factory=None, store: Path | None = None) -> _EngineSlot:
+    """The engine of a scenario, built once per process (and per worker process); with
+    ``store`` (a folder) what the engine computes from its inputs alone is kept there
+    (:class:`EngineStore`) and read back by the next command."""
     factory = factory or _default_factory()
     key = (factory.__module__, factory.__qualname__, output_step, _scenario_digest(scenario))
     with _ENGINES_LOCK:
@@ -417,7 +421,12 @@ def _engine(scenario: Scenario, output_step: float, factory=None) -> _EngineSlot
         if slot is None:
             if len(_ENGINES) > 16:
                 _ENGINES.clear()
-            slot = _ENGINES[key] = _EngineSlot(factory(scenario, output_step=output_step))
+            eng = factory(scenario, output_step=output_step)
+            if store is not None and hasattr(eng, "store"):
+                eng.store = EngineStore(Path(store) / _digest([_code_digest(), list(key)])[:24])
+            slot = _ENGINES[key] = _EngineSlot(eng)
+        elif store is not None and getattr(slot.engine, "store", False) is None:
+            slot.engine.store = EngineStore(Path(store) / _digest([_code_digest(), list(key)])[:24])
         return slot
 
 
@@ -445,8 +454,9 @@ def _param_draws(cov: np.ndarray, seed: int, first_run: int, n: int) -> np.ndarr
     return z @ root.T
 
 
-def _mc_task(case: Case, first_run: int, n: int, seed: int, output_step: float, factory=None) -> _MCPart:
-    slot = _engine(case.scenario, output_step, factory)
+def _mc_task(case: Case, first_run: int, n: int, seed: int, output_step: float, factory=None,
+             store: Path | None = None) -> _MCPart:
+    slot = _engine(case.scenario, output_step, factory, store)
     eng = slot.engine
     if case.param_cov is None:
         slot.sensitivity(case.table.thermal_tau)
@@ -475,8 +485,8 @@ def _mc_task(case: Case, first_run: int, n: int, seed: int, output_step: float, 
                    ((east - mean_e) ** 2).sum(axis=0), (north ** 2 + east ** 2).mean(axis=0), run_trms)
 
 
-def _cov_task(case: Case, output_step: float, factory=None):
-    slot = _engine(case.scenario, output_step, factory)
+def _cov_task(case: Case, output_step: float, factory=None, store: Path | None = None):
+    slot = _engine(case.scenario, output_step, factory, store)
     tab = case.table
     slot.sensitivity(tab.thermal_tau)
     res = slot.engine.covariance(tab, param_cov=case.moment(), gyro_arw=tab.gyro_arw, accel_vrw=tab.accel_vrw,
@@ -512,17 +522,30 @@ def _mc_stats(run_trms: np.ndarray) -> tuple[float, float]:
 CACHE_VERSION = 1
 
 
+_CODE_DIGEST: list = []
+
+
 def _code_digest() -> str:
-    """Digest of the code that makes the numbers: a cached row is stale when it changes."""
+    """Digest of the code that makes the numbers (every module of the linear engine too):
+    a cached row or engine entry is stale when it changes. Computed once per process."""
+    if _CODE_DIGEST:
+        return _CODE_DIGEST[0]
     h = hashlib.sha256(f"{__version__}/{CACHE_VERSION}".encode())
-    for mod in ("rins_cal.budget", "rins_cal.linear", "rins_cal.sensors", "rins_cal.scheme", "rins_cal.earth"):
+    files = []
+    for mod in ("rins_cal.budget", "rins_cal.linear", "rins_cal.sensors", "rins_cal.sources", "rins_cal.scheme",
+                "rins_cal.earth", "rins_cal.thermal_paper"):
         try:
             spec = importlib.util.find_spec(mod)
         except (ImportError, ValueError):
             spec = None
         if spec is not None and spec.origin and Path(spec.origin).is_file():
-            h.update(Path(spec.origin).read_bytes())
-    return h.hexdigest()
+            origin = Path(spec.origin)
+            files += sorted(origin.parent.glob("*.py")) if origin.name == "__init__.py" else [origin]
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    _CODE_DIGEST.append(h.hexdigest())
+    return _CODE_DIGEST[0]
 
 
 _CURVES = ("t", "mean_n", "mean_e", "std_n", "std_e", "rms_h", "sigma_n", "sigma_e")
@@ -541,6 +564,57 @@ def _valid_row_arrays(d: dict) -> bool:
             and arrs["run_trms"].size >= 1 and arrs["trms_cov"].shape == () and arrs["elapsed"].shape == ())
 
 
+class EngineStore:
+    """What a linear engine computes from its inputs alone (sensitivities H and M, white-noise
+    steps and covariances, process models: :attr:`rins_cal.linear.LinearEngine.store`),
+    kept as ``.npy`` files in one folder per engine (named by a digest of the scenario's
+    engine inputs, the output step and the code), so the next command on the same scenario
+    reads them instead of computing them (no matrix exponential, no sweep of the pieces). Written
+    atomically, one file an array; an entry that does not load, or loads with the wrong
+    shape, is recomputed. Arrays of more than 8 MB are memory-mapped (read-only): the state
+    sensitivities only the after-calibration rows read."""
+
+    MAP_BYTES = 8 << 20
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+
+    def load(self, name: str) -> dict | None:
+        try:
+            files = list(self.folder.glob(f"{name}.*.npy"))
+            if not files:
+                return None
+            out = {}
+            for f in files:
+                a = np.load(f, mmap_mode="r", allow_pickle=False)
+                out[f.name[len(name) + 1:-4]] = a.view(np.ndarray) if a.nbytes > self.MAP_BYTES else np.array(a)
+            os.utime(self.folder)          # most recently used (for prune)
+            return out
+        except Exception:  # a damaged entry is recomputed, never trusted
+            return None
+
+    def save(self, name: str, arrays: dict) -> None:
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            for k, a in arrays.items():
+                atomic_write(self.folder / f"{name}.{k}.npy",
+                             lambda fh, a=a: np.save(fh, np.ascontiguousarray(a), allow_pickle=False))
+        except OSError:  # a full or read-only cache folder: the numbers are computed anyway
+            pass
+
+    @staticmethod
+    def prune(root: str | Path, keep: int = 6) -> int:
+        """Delete all but the ``keep`` most recently used engine folders under ``root``."""
+        root = Path(root)
+        if not root.is_dir():
+            return 0
+        dirs = sorted((d for d in root.iterdir() if d.is_dir()), key=lambda d: d.stat().st_mtime)
+        old = dirs[:max(0, len(dirs) - keep)]
+        for d in old:
+            shutil.rmtree(d, ignore_errors=True)
+        return len(old)
+
+
 class ResultCache:
     """Finished rows kept as files in a folder, so an interrupted run can resume.
 
@@ -552,6 +626,11 @@ class ResultCache:
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
         self._code = _code_digest()
+
+    @property
+    def engines(self) -> Path:
+        """Folder of the engines' stores (:class:`EngineStore`), inside the cache folder."""
+        return self.folder / "engines"
 
     def key(self, case: Case, runs: int, seed: int, runs_per_task: int, output_step: float, factory) -> str:
         f = factory or _default_factory()
@@ -591,7 +670,7 @@ class ResultCache:
         old = files[:max(0, len(files) - max_files)]
         for p in old:
             p.unlink(missing_ok=True)
-        return len(old)
+        return len(old) + EngineStore.prune(self.engines)
 
 
 # ---------------------------------------------------------------- evaluation
@@ -622,13 +701,18 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
                 on_row(i, rows[i])
         else:
             todo.append(i)
+    own = runner is None
+    runner = runner or TaskRunner("sync")
+    # the engines keep what depends on the scenario alone in the cache (not on a remote
+    # cluster: its workers' file systems are their own)
+    store = cache.engines if cache is not None and not getattr(runner, "is_remote", False) else None
     tasks, owner = [], []
     for i in todo:
         c = cases[i]
         for r0 in range(0, runs, runs_per_task):
-            tasks.append((_mc_task, (c, r0, min(runs_per_task, runs - r0), seed, output_step, factory)))
+            tasks.append((_mc_task, (c, r0, min(runs_per_task, runs - r0), seed, output_step, factory, store)))
             owner.append(i)
-        tasks.append((_cov_task, (c, output_step, factory)))
+        tasks.append((_cov_task, (c, output_step, factory, store)))
         owner.append(i)
     need = {i: sum(1 for o in owner if o == i) for i in todo}
     got: dict[int, list] = {i: [] for i in todo}
@@ -637,8 +721,6 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     total = len(tasks)
     if progress and total:
         progress(0, total)
-    own = runner is None
-    runner = runner or TaskRunner("sync")
     ctx = runner if own else _nullctx(runner)
     global _CLIENT_PROCESS
     was, _CLIENT_PROCESS = _CLIENT_PROCESS, True
@@ -647,7 +729,7 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     try:
         with ctx, _blas_single_thread():
             if getattr(runner, "forks", False) and tasks:
-                _warm([cases[i] for i in todo], output_step, factory)
+                _warm([cases[i] for i in todo], output_step, factory, store)
             for k, result in runner.run(_call, tasks):
                 i = owner[k]
                 got[i].append(result)
@@ -668,14 +750,14 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     return rows  # type: ignore[return-value]
 
 
-def _warm(cases: Sequence[Case], output_step: float, factory) -> None:
+def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
     """Before workers are forked (:attr:`rins_cal.parallel.TaskRunner.forks`): build every
     engine and sensitivity the cases need, the noise and process models, and load their
     compiled kernels, so each worker inherits them instead of repeating the work. Nothing
     here changes a number (the one noise path drawn is thrown away)."""
     noise, procs = set(), set()
     for c in cases:
-        slot = _engine(c.scenario, output_step, factory)
+        slot = _engine(c.scenario, output_step, factory, store)
         slot.sensitivity(c.table.thermal_tau)
         eng, tab = slot.engine, c.table
         if not hasattr(eng, "_noise_paths"):          # another engine factory (tests): nothing more to warm

@@ -47,8 +47,11 @@ def add_common_run_options(p) -> None:
                    help="Monte Carlo runs per task (default 10; does not change the numbers)")
     g.add_argument("--output-step", type=float, default=60.0, help="time step of the error histories, s (default 60)")
     g.add_argument("--cache", metavar="DIR",
-                   help="keep finished rows in DIR (default $XDG_CACHE_HOME/rins-cal, i.e. ~/.cache/rins-cal)")
-    g.add_argument("--no-cache", action="store_true", help="do not keep finished rows")
+                   help="keep finished rows in DIR, and in DIR/engines what the engine computes from the "
+                        "scenario alone, read back by the next command (default $XDG_CACHE_HOME/rins-cal/rows, "
+                        "i.e. ~/.cache/rins-cal/rows)")
+    g.add_argument("--no-cache", action="store_true",
+                   help="do not keep finished rows, nor what the engine computes from the scenario alone")
     g.add_argument("--resume", action="store_true",
                    help="reuse the rows an earlier (e.g. interrupted) run finished with identical inputs")
     g.add_argument("--progress", action="store_true", help="show progress even when stderr is not a terminal")

@@ -14,7 +14,6 @@ from ..scenario import Scenario
 from ..scheme import Scheme, Timeline, load_scheme
 from ..sensors import N_PARAMS, PARAM_BLOCKS, ErrorTable, SensorErrors, prior_covariance, run_rng, to_vector
 from ..thermal_paper import crossing_times, reversed_axes
-from ..simulate import NOISE_STREAM
 from ..sources import processes as _processes
 from . import _kernels
 from .discrete import noise_step, piece_dynamics
@@ -29,6 +28,9 @@ _MC_CHUNK = 64       # Monte Carlo runs whose noise paths are held at once
 _MAX_PIECE = 600.0   # s: longer stretches are split (keeps every exponential short and accurate)
 _CHUNK = 4096        # pieces swept at once by the compiled recursion
 _NZ = N_INPUT
+#: the simulator's white-noise stream (``rins_cal.simulate.NOISE_STREAM``, equal: tested),
+#: not imported from there so that the engine does not import the simulator's kernels
+NOISE_STREAM = 100
 #: random stream of the linear engine's process paths (bias instability, quantisation); apart
 #: from the simulator's (rins_cal.simulate.STREAMS, 100-110) and the sources' (rins_cal.sources)
 PROCESS_STREAM = 120
@@ -320,8 +322,32 @@ class LinearEngine:
         self._build_pieces()
         self._plans: dict[float, _Plan] = {}
         self._sens: dict[float, Sensitivity] = {}
-        self._noise: dict[tuple, list] = {}
+        self._noise: dict[tuple, dict] = {}
+        self._noise_cov: dict[tuple, NoiseCovariance] = {}
         self._procs: dict[tuple, ProcessModel] = {}
+        self._proc_cov: dict[tuple, ProcessCovariance] = {}
+
+    #: where the engine keeps what depends on its inputs alone (sensitivities, noise steps
+    #: and covariances, process models) between processes: an object with ``load(name) ->
+    #: dict | None`` and ``save(name, arrays)``, e.g. :class:`rins_cal.budget.EngineStore`
+    #: (the budget's cache). None: computed in every process. Never changes a number (the
+    #: arrays are stored bit for bit; a stored entry of the wrong shape is recomputed).
+    store = None
+
+    def _stored(self, name: str, shapes: dict, compute) -> dict:
+        """The arrays ``name`` from the store when it has them with ``shapes`` (None: any
+        length on that axis), else ``compute()`` (a dict of arrays), saved to the store."""
+        st = self.store
+        if st is not None:
+            got = st.load(name)
+            if got is not None and all(
+                    k in got and got[k].ndim == len(shp) and all(a is None or a == b for a, b in zip(shp, got[k].shape))
+                    for k, shp in shapes.items()):
+                return got
+        arrays = {k: np.asarray(v) for k, v in compute().items()}
+        if st is not None:
+            st.save(name, arrays)
+        return arrays
 
     # --------------------------------------------------------------------- pieces
     def _build_pieces(self):
@@ -538,12 +564,17 @@ class LinearEngine:
         tau = float(self.scenario.errors.thermal_tau if thermal_tau is None else thermal_tau)
         if tau in self._sens:
             return self._sens[tau]
-        plan = self._plan(tau)
-        xo, j = self._solve(plan, plan.gamma, plan.exp_part, plan.x0)
-        h = self.model.north_east(xo, axis=1)
-        state = self.model.to_physical(xo, axis=1)
-        mm = j * (self.model.r0 ** 2 / self.duration)
-        sens = Sensitivity(self.t, h, mm, state, tau)
+
+        def compute():
+            plan = self._plan(tau)
+            xo, j = self._solve(plan, plan.gamma, plan.exp_part, plan.x0)
+            return {"H": self.model.north_east(xo, axis=1), "M": j * (self.model.r0 ** 2 / self.duration),
+                    "state": self.model.to_physical(xo, axis=1)}
+
+        m = len(self.t)
+        a = self._stored(f"sensitivity-{tau!r}", {"H": (m, 2, N_PARAMS), "M": (N_PARAMS, N_PARAMS),
+                                                   "state": (m, N_STATE, N_PARAMS)}, compute)
+        sens = Sensitivity(self.t, a["H"], a["M"], a["state"], tau)
         self._sens[tau] = sens
         return sens
 
@@ -594,18 +625,29 @@ class LinearEngine:
     def process_covariance(self, procs) -> ProcessCovariance:
         """Exact covariance and E[mean square] of the errors driven by the processes
         (bias instability, rate random walk, quantisation; :mod:`.process`)."""
-        return self.process_model(procs).covariance()
+        key = tuple(procs)
+        if key not in self._proc_cov:
+            self._proc_cov[key] = self.process_model(key).covariance()
+        return self._proc_cov[key]
 
     def _trap_extra(self, det, noise):
         """(1/T) trapezoid of 2 y_det . y_noise + |y_noise|^2 per run; det, noise (r, 2, m)."""
         f = np.sum(2.0 * det * noise + noise * noise, axis=1)
         return np.trapezoid(f, self.t, axis=-1) / self.duration
 
-    def _noise_steps(self, gyro_arw, accel_vrw):
+    def _noise_steps(self, gyro_arw, accel_vrw) -> dict:
+        """The exact white-noise steps of the distinct output intervals, stacked:
+        ``phi``, ``sqrt_qd``, ``qd``, ``wxx`` (k, 7, 7) and ``c0`` (k,) (:func:`.discrete.noise_step`)."""
         key = (float(gyro_arw), float(accel_vrw))
         if key not in self._noise:
-            q = self.model.noise_density(gyro_arw, accel_vrw)
-            self._noise[key] = [noise_step(self.model.F, q, self.model.C, h) for h in self._out_dt]
+            def compute():
+                q = self.model.noise_density(*key)
+                steps = [noise_step(self.model.F, q, self.model.C, h) for h in self._out_dt]
+                return {f: np.array([getattr(s, f) for s in steps]) for f in _STEP_FIELDS}
+
+            k, n = len(self._out_dt), N_STATE
+            self._noise[key] = self._stored(f"noise-steps-{key[0]!r}-{key[1]!r}",
+                                            {f: (k,) if f == "c0" else (k, n, n) for f in _STEP_FIELDS}, compute)
         return self._noise[key]
 
     def _noise_paths(self, gyro_arw, accel_vrw, rngs) -> np.ndarray:
@@ -616,25 +658,35 @@ class LinearEngine:
         for i, r in enumerate(rngs):
             r.standard_normal(out=z[i])
         x = np.empty((len(rngs), m, N_STATE))
-        _kernels.noise_paths(np.array([s.phi for s in steps]), np.array([s.sqrt_qd for s in steps]),
-                             self._out_step, z, x)
+        _kernels.noise_paths(steps["phi"], steps["sqrt_qd"], self._out_step, z, x)
         return x
 
     def noise(self, gyro_arw: float, accel_vrw: float) -> NoiseCovariance:
         """Exact covariance of the white-noise errors and the exact E[mean square]."""
         if gyro_arw < 0 or accel_vrw < 0:
             raise ValueError("noise densities must be >= 0")
-        steps = self._noise_steps(gyro_arw, accel_vrw)
+        key = (float(gyro_arw), float(accel_vrw))
+        if key in self._noise_cov:
+            return self._noise_cov[key]
+
+        def compute():
+            steps = self._noise_steps(gyro_arw, accel_vrw)
+            p = np.empty((m, N_STATE, N_STATE))
+            total = _kernels.noise_covariance(steps["phi"], steps["qd"], steps["wxx"], steps["c0"],
+                                              self._out_step, p)
+            return {"p": p, "total": np.array(total)}
+
         m = len(self.t)
-        p = np.empty((m, N_STATE, N_STATE))
-        total = _kernels.noise_covariance(np.array([s.phi for s in steps]), np.array([s.qd for s in steps]),
-                                          np.array([s.wxx for s in steps]), np.array([s.c0 for s in steps]),
-                                          self._out_step, p)
+        a = self._stored(f"noise-covariance-{key[0]!r}-{key[1]!r}", {"p": (m, N_STATE, N_STATE), "total": ()},
+                         compute)
+        p = a["p"]
         sc = self.model.scale
         cov = p * sc[None, :, None] * sc[None, None, :]
         mdl = self.model
-        return NoiseCovariance(self.t, mdl.rn ** 2 * p[:, 5, 5], mdl.re ** 2 * p[:, 6, 6],
-                               total * mdl.r0 ** 2 / self.duration, cov)
+        res = NoiseCovariance(self.t, mdl.rn ** 2 * p[:, 5, 5], mdl.re ** 2 * p[:, 6, 6],
+                              float(a["total"]) * mdl.r0 ** 2 / self.duration, cov)
+        self._noise_cov[key] = res
+        return res
 
     def monte_carlo(self, table: ErrorTable, runs: int, seed: int, *, first_run: int = 0) -> MonteCarloResult:
         """Runs ``first_run .. first_run + runs - 1``: constants from ``table.draw(seed, run)``,
@@ -717,6 +769,9 @@ class LinearEngine:
             ms_n += pc.mean_square
         return CovarianceResult(self.t, np.sqrt(np.clip(var_n, 0, None)), np.sqrt(np.clip(var_e, 0, None)),
                                 ms_p + ms_n, ms_p, ms_n)
+
+
+_STEP_FIELDS = ("phi", "sqrt_qd", "qd", "wxx", "c0")
 
 
 def _quad_diag(h: np.ndarray, p: np.ndarray) -> np.ndarray:

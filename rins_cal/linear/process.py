@@ -39,6 +39,7 @@ row shows" of the budget: tiny against the white noise of a navigation-grade uni
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -94,13 +95,9 @@ class ProcessModel:
         key = np.round(np.column_stack([engine._type_rate, engine._type_axis, engine._type_h]) * 1e9)
         _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
         self._type_key = inv.ravel()
-        steps = [self._step(engine._type_rate[i], engine._type_axis[i], engine._type_h[i]) for i in first]
-        self.phi = np.array([s.phi for s in steps])
-        self.qd = np.array([s.qd for s in steps])
-        self.wxx = np.array([s.wxx for s in steps])
-        self.c0 = np.array([s.c0 for s in steps])
-        self.sqrt_qd = np.array([s.sqrt_qd for s in steps])
+        self._first = first
         self.piece_step = self._type_key[engine._typ].astype(np.int64)
+        self._steps = None
         p0 = np.zeros((n, n))
         for p, i in blocks:
             if p.kind == "gauss-markov":
@@ -109,7 +106,29 @@ class ProcessModel:
         self.p0 = p0
         self._out_steps = None
 
+    def steps(self) -> dict:
+        """The exact step of each distinct piece dynamics (rate, n-axis, length), stacked:
+        ``phi``, ``qd``, ``wxx``, ``sqrt_qd`` (k, n, n), ``c0`` (k,); one matrix exponential
+        each (computed when first asked for: not needed when the output steps are stored)."""
+        if self._steps is None:
+            eng = self.engine
+            st = [self._step(eng._type_rate[i], eng._type_axis[i], eng._type_h[i]) for i in self._first]
+            self._steps = {f: np.array([getattr(s, f) for s in st]) for f in ("phi", "qd", "wxx", "c0", "sqrt_qd")}
+        return self._steps
+
+    phi = property(lambda self: self.steps()["phi"])
+    qd = property(lambda self: self.steps()["qd"])
+    wxx = property(lambda self: self.steps()["wxx"])
+    c0 = property(lambda self: self.steps()["c0"])
+    sqrt_qd = property(lambda self: self.steps()["sqrt_qd"])
+
+    @property
+    def name(self) -> str:
+        """A name of the processes (their kinds and values, exactly) for the engine's store."""
+        return "process-" + hashlib.sha256(repr(self.procs).encode()).hexdigest()[:20]
+
     def _step(self, rate, axis_n, h):
+
         mdl = self.engine.model
         n = self.n
         f = np.zeros((n, n))
@@ -147,12 +166,18 @@ class ProcessModel:
 
     def covariance(self) -> ProcessCovariance:
         eng = self.engine
-        phi, _, qd, wxx, c0, idx = self._output_steps()
         m = len(eng.t)
-        var = np.zeros((m, 2))
-        total = _covariance(phi, qd, wxx, c0, idx, self.p0, np.arange(m, dtype=np.int64),
-                            eng.model.C[:, 5:7].diagonal().copy(), var)
+
+        def compute():
+            phi, _, qd, wxx, c0, idx = self._output_steps()
+            var = np.zeros((m, 2))
+            total = _covariance(phi, qd, wxx, c0, idx, self.p0, np.arange(m, dtype=np.int64),
+                                eng.model.C[:, 5:7].diagonal().copy(), var)
+            return {"var": var, "total": np.array(total)}
+
+        a = eng._stored(self.name + "-covariance", {"var": (m, 2), "total": ()}, compute)
         r0 = eng.model.r0
+        var, total = a["var"], float(a["total"])
         return ProcessCovariance(eng.t, var[:, 0] * r0 ** 2, var[:, 1] * r0 ** 2, total * r0 ** 2 / eng.duration)
 
     def _output_steps(self):
@@ -161,28 +186,38 @@ class ProcessModel:
         W = W1 + Phi1^T W2 Phi1, c0 = c01 + c02 + tr(W2 Qd1)); one per distinct sequence of
         pieces. (phi, sqrt qd, qd, wxx, c0, interval -> index)."""
         if self._out_steps is None:
-            out = np.asarray(self.engine._out, dtype=np.int64)
-            seqs = [tuple(self.piece_step[a:b]) for a, b in zip(out[:-1], out[1:])]
-            uniq: dict = {}
-            idx = np.array([uniq.setdefault(q, len(uniq)) for q in seqs], dtype=np.int64)
-            acc = [[], [], [], [], []]
-            for q in uniq:
-                ph = np.eye(self.n)
-                qd = np.zeros((self.n, self.n))
-                w = np.zeros((self.n, self.n))
-                c0 = 0.0
-                for k in q:
-                    c0 += self.c0[k] + float(np.sum(self.wxx[k] * qd))
-                    w = w + ph.T @ self.wxx[k] @ ph
-                    ph = self.phi[k] @ ph
-                    qd = self.phi[k] @ qd @ self.phi[k].T + self.qd[k]
-                qd = 0.5 * (qd + qd.T)
-                lam, vec = np.linalg.eigh(qd)
-                for lst, v in zip(acc, (ph, vec * np.sqrt(np.clip(lam, 0.0, None))[None, :], qd,
-                                        0.5 * (w + w.T), c0)):
-                    lst.append(v)
-            self._out_steps = tuple(np.array(a) for a in acc) + (idx,)
+            n, m = self.n, len(self.engine.t)
+            shapes = {"phi": (None, n, n), "root": (None, n, n), "qd": (None, n, n), "wxx": (None, n, n),
+                      "c0": (None,), "idx": (m - 1,)}
+            a = self.engine._stored(self.name + "-output-steps", shapes, self._compose_output_steps)
+            self._out_steps = tuple(a[k] for k in shapes)
         return self._out_steps
+
+    def _compose_output_steps(self) -> dict:
+        """The output steps of :meth:`_output_steps`, composed from the piece steps."""
+        out = np.asarray(self.engine._out, dtype=np.int64)
+        seqs = [tuple(self.piece_step[a:b]) for a, b in zip(out[:-1], out[1:])]
+        uniq: dict = {}
+        idx = np.array([uniq.setdefault(q, len(uniq)) for q in seqs], dtype=np.int64)
+        acc = [[], [], [], [], []]
+        st = self.steps()
+        s_phi, s_qd, s_wxx, s_c0 = st["phi"], st["qd"], st["wxx"], st["c0"]
+        for q in uniq:
+            ph = np.eye(self.n)
+            qd = np.zeros((self.n, self.n))
+            w = np.zeros((self.n, self.n))
+            c0 = 0.0
+            for k in q:
+                c0 += s_c0[k] + float(np.sum(s_wxx[k] * qd))
+                w = w + ph.T @ s_wxx[k] @ ph
+                ph = s_phi[k] @ ph
+                qd = s_phi[k] @ qd @ s_phi[k].T + s_qd[k]
+            qd = 0.5 * (qd + qd.T)
+            lam, vec = np.linalg.eigh(qd)
+            for lst, v in zip(acc, (ph, vec * np.sqrt(np.clip(lam, 0.0, None))[None, :], qd,
+                                    0.5 * (w + w.T), c0)):
+                lst.append(v)
+        return dict(zip(("phi", "root", "qd", "wxx", "c0", "idx"), [np.array(a) for a in acc] + [idx]))
 
     def paths(self, rngs) -> np.ndarray:
         """Sampled (runs, 2, m) north and east errors at the output times, exact in
@@ -206,7 +241,7 @@ class ProcessModel:
         return res
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _covariance(phi, qd, wxx, c0, step, p0, out, cdiag, var):
     """P over the steps from P(0) = p0; position variances (in R0 units, scaled states 5, 6
     times C) at the output nodes and the exact Int tr(C P C^T) (sum over pieces)."""
@@ -244,7 +279,7 @@ def _covariance(phi, qd, wxx, c0, step, p0, out, cdiag, var):
     return total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _paths(phi, sq, step, root0, z, out, ne):
     """x(0) = root0 z[0]; x[i+1] = phi x[i] + sq z[i+1]; scaled dL, cos L dlon at the outputs."""
     n = root0.shape[0]
