@@ -714,6 +714,12 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
             owner.append(i)
         tasks.append((_cov_task, (c, output_step, factory, store)))
         owner.append(i)
+    # the tasks that call the compiled noise kernels first (the order changes no number):
+    # with forked workers (TaskRunner "fork") this process runs them, and alone pays the
+    # first call's loading of numba's machinery, while the workers run the others
+    first = [k for k, (fn, a) in enumerate(tasks) if _uses_kernels(cases[owner[k]])]
+    order = first + sorted(set(range(len(tasks))) - set(first))
+    tasks, owner = [tasks[k] for k in order], [owner[k] for k in order]
     need = {i: sum(1 for o in owner if o == i) for i in todo}
     got: dict[int, list] = {i: [] for i in todo}
     t_start = {i: time.perf_counter() for i in todo}
@@ -730,7 +736,8 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
         with ctx, _blas_single_thread():
             if getattr(runner, "forks", False) and tasks:
                 _warm([cases[i] for i in todo], output_step, factory, store)
-            for k, result in runner.run(_call, tasks):
+            for k, result in runner.run(_call, tasks, **({"here": len(first)} if isinstance(runner, TaskRunner)
+                                                            else {})):
                 i = owner[k]
                 got[i].append(result)
                 done += 1
@@ -750,26 +757,32 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     return rows  # type: ignore[return-value]
 
 
+def _uses_kernels(case: Case) -> bool:
+    """Whether the case's Monte Carlo samples white noise or processes (compiled kernels)."""
+    t = case.noise_table if case.param_cov is not None else case.table
+    return t.gyro_arw > 0 or t.accel_vrw > 0 or bool(t.processes())
+
+
 def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
     """Before workers are forked (:attr:`rins_cal.parallel.TaskRunner.forks`): build every
-    engine and sensitivity the cases need, the noise and process models, and load their
-    compiled kernels, so each worker inherits them instead of repeating the work. Nothing
-    here changes a number (the one noise path drawn is thrown away)."""
+    engine and sensitivity the cases need and the noise and process models (read from the
+    engine store when it has them), so each worker inherits them instead of repeating the
+    work. The compiled kernels are not called here: the tasks that need them run first, in
+    this process, while the forked workers run the others. Changes no number."""
     noise, procs = set(), set()
     for c in cases:
         slot = _engine(c.scenario, output_step, factory, store)
         slot.sensitivity(c.table.thermal_tau)
         eng, tab = slot.engine, c.table
-        if not hasattr(eng, "_noise_paths"):          # another engine factory (tests): nothing more to warm
+        if not hasattr(eng, "_noise_steps"):          # another engine factory (tests): nothing more to warm
             continue
         if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and (id(eng), tab.gyro_arw, tab.accel_vrw) not in noise:
             noise.add((id(eng), tab.gyro_arw, tab.accel_vrw))
-            eng._noise_paths(tab.gyro_arw, tab.accel_vrw, [np.random.default_rng(0)])
-            eng.noise(tab.gyro_arw, tab.accel_vrw)        # loads the covariance kernel (result not kept)
+            eng._noise_steps(tab.gyro_arw, tab.accel_vrw)
         p = tab.processes()
         if p and (id(eng), p) not in procs:
             procs.add((id(eng), p))
-            eng.process_model(p).paths([np.random.default_rng(0)])
+            eng.process_model(p)._output_steps()
 
 
 class _nullctx:

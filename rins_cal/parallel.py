@@ -159,15 +159,17 @@ class TaskRunner:
             self._cluster.close()
         self.client = self._cluster = self._pool = None
 
-    def run(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def run(self, fn: Callable, args_list: Sequence[tuple], *, here: int = 0) -> Iterator[tuple[int, Any]]:
         """Yield ``(index, fn(*args_list[index]))`` as tasks finish. On an exception (or
-        Ctrl-C in the caller) the remaining tasks are cancelled."""
+        Ctrl-C in the caller) the remaining tasks are cancelled. ``here``: with forked
+        workers, the first ``here`` tasks run in this process (see :meth:`_run_forked`);
+        the other schedulers ignore it."""
         if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             for i, args in enumerate(args_list):
                 yield i, fn(*args)
             return
         if self._fork:
-            yield from self._run_forked(fn, args_list)
+            yield from self._run_forked(fn, args_list, here)
             return
         if self._pool is not None:
             yield from self._run_batches(fn, args_list, self._pool)
@@ -189,15 +191,52 @@ class TaskRunner:
         # pure=False: every task gets its own key (no hashing of the arguments, no merging)
         yield from _as_done([self.client.submit(fn, *args, pure=False) for args in args_list], first, cancel)
 
-    def _run_forked(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def _run_forked(self, fn: Callable, args_list: Sequence[tuple], here: int = 0) -> Iterator[tuple[int, Any]]:
+        """``workers - 1`` forked processes and this one share the tasks, in contiguous
+        batches. The first ``here`` tasks are this process's; every other batch is queued
+        for the forked workers, the last first. This process runs its own, then takes back,
+        one at a time, the queued batch nearest the front that no worker has started (a
+        cancelled future) until none is left: the front of the list runs here, the back in
+        the workers, balanced whatever the tasks cost. ``here`` is for the tasks that need
+        what is costly to set up and not set up when the workers are forked (the first call
+        of the compiled kernels loads numba's machinery, about half a second): set up once,
+        here, while the workers run the other tasks."""
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(args_list))),
+        size = max(1, len(args_list) // (10 * self.workers))
+        here = min(max(0, int(here)), len(args_list))
+
+        def cut(a, b):
+            return [list(range(i, min(b, i + size))) for i in range(a, b, size)]
+
+        batches = cut(0, here) + cut(here, len(args_list))
+        n_here = max(1, len(cut(0, here)))        # this process runs at least the first batch
+        pool = ProcessPoolExecutor(max_workers=min(self.workers - 1, max(1, len(batches) - n_here)),
                                    mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+        # the workers are forked at the first submit, after the caller's set-up
+        queued = [(pool.submit(_run_batch, fn, [args_list[i] for i in batches[b]]), b)
+                  for b in range(len(batches) - 1, n_here - 1, -1)]
+        mine = list(range(n_here - 1, -1, -1))    # popped from the end: front first
         try:
-            yield from self._run_batches(fn, args_list, pool)
+            with _DeferredInterrupt() as interrupt:
+                while mine or queued:
+                    if interrupt.hit:
+                        raise KeyboardInterrupt
+                    done = [(f, b) for f, b in queued if f.done()]
+                    queued = [q for q in queued if q not in done]
+                    for f, b in done:
+                        yield from zip(batches[b], f.result())
+                    if mine:
+                        b = mine.pop()
+                        yield from zip(batches[b], _run_batch(fn, [args_list[i] for i in batches[b]]))
+                        if not mine and queued and queued[-1][0].cancel():   # not started by a worker
+                            mine.append(queued.pop()[1])
+                    elif queued and not done:
+                        wait([f for f, _ in queued], timeout=0.2, return_when=FIRST_COMPLETED)
         finally:
+            for f, _ in queued:
+                f.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
 
     def _run_batches(self, fn: Callable, args_list: Sequence[tuple], pool) -> Iterator[tuple[int, Any]]:

@@ -71,3 +71,21 @@ def test_nogil_kernel_runs_in_parallel():
     from rins_cal.linear import _kernels as K
     assert all(getattr(f, "targetoptions", {}).get("nogil") for f in
                (K.thermal_deltas, K.propagate, K.noise_paths, K.noise_covariance))
+
+
+def _pid(i):
+    import os
+    time.sleep(0.01)
+    return i, os.getpid()
+
+
+def test_forked_workers_leave_the_first_tasks_here_and_share_the_rest():
+    """--scheduler fork: the first `here` tasks (the budget's tasks that call the compiled
+    kernels, whose first call sets numba up) run in this process, the others are shared
+    with the forked worker; every task runs exactly once."""
+    import os
+    with TaskRunner("fork", 2) as tr:
+        out = dict(tr.run(_pid, [(i,) for i in range(40)], here=6))
+    assert sorted(out) == list(range(40)) and all(out[i][0] == i for i in out)
+    assert all(out[i][1] == os.getpid() for i in range(6))
+    assert any(out[i][1] != os.getpid() for i in range(6, 40))
