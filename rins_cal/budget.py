@@ -720,6 +720,10 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     first = [k for k, (fn, a) in enumerate(tasks) if _uses_kernels(cases[owner[k]])]
     order = first + sorted(set(range(len(tasks))) - set(first))
     tasks, owner = [tasks[k] for k in order], [owner[k] for k in order]
+    # ... unless they are many: then the kernels are set up before the workers are forked,
+    # which inherit them, and every task may run anywhere
+    kernel_runs = runs * len({owner[k] for k in range(len(first))})
+    here = len(first) if kernel_runs <= _KERNEL_RUNS_HERE else 0
     need = {i: sum(1 for o in owner if o == i) for i in todo}
     got: dict[int, list] = {i: [] for i in todo}
     t_start = {i: time.perf_counter() for i in todo}
@@ -735,9 +739,8 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     try:
         with ctx, _blas_single_thread():
             if getattr(runner, "forks", False) and tasks:
-                _warm([cases[i] for i in todo], output_step, factory, store)
-            for k, result in runner.run(_call, tasks, **({"here": len(first)} if isinstance(runner, TaskRunner)
-                                                            else {})):
+                _warm([cases[i] for i in todo], output_step, factory, store, kernels=not here)
+            for k, result in runner.run(_call, tasks, **({"here": here} if isinstance(runner, TaskRunner) else {})):
                 i = owner[k]
                 got[i].append(result)
                 done += 1
@@ -763,12 +766,20 @@ def _uses_kernels(case: Case) -> bool:
     return t.gyro_arw > 0 or t.accel_vrw > 0 or bool(t.processes())
 
 
-def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
+#: Monte Carlo runs with white noise or processes up to which a budget on forked workers
+#: runs the tasks that call the compiled kernels in its own process (numba set up once,
+#: about 0.5 s, while the workers run the other tasks; the default budget has 100); beyond,
+#: the kernels are set up before the fork (the workers inherit them) and the tasks are
+#: shared. Changes no number, only where tasks run.
+_KERNEL_RUNS_HERE = 250
+
+
+def _warm(cases: Sequence[Case], output_step: float, factory, store=None, kernels: bool = False) -> None:
     """Before workers are forked (:attr:`rins_cal.parallel.TaskRunner.forks`): build every
     engine and sensitivity the cases need and the noise and process models (read from the
     engine store when it has them), so each worker inherits them instead of repeating the
-    work. The compiled kernels are not called here: the tasks that need them run first, in
-    this process, while the forked workers run the others. Changes no number."""
+    work; with ``kernels``, also call the compiled kernels once (numba's set-up, inherited
+    too). Changes no number (the paths drawn here are thrown away)."""
     noise, procs = set(), set()
     for c in cases:
         slot = _engine(c.scenario, output_step, factory, store)
@@ -779,10 +790,15 @@ def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> Non
         if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and (id(eng), tab.gyro_arw, tab.accel_vrw) not in noise:
             noise.add((id(eng), tab.gyro_arw, tab.accel_vrw))
             eng._noise_steps(tab.gyro_arw, tab.accel_vrw)
+            if kernels:
+                eng._noise_paths(tab.gyro_arw, tab.accel_vrw, [np.random.default_rng(0)])
         p = tab.processes()
         if p and (id(eng), p) not in procs:
             procs.add((id(eng), p))
-            eng.process_model(p)._output_steps()
+            pm = eng.process_model(p)
+            pm._output_steps()
+            if kernels:
+                pm.paths([np.random.default_rng(0)])
 
 
 class _nullctx:

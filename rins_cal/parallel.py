@@ -1,4 +1,4 @@
-"""Independent tasks: a thread pool by default, forked processes, Dask for clusters.
+"""Independent tasks: forked processes, a thread pool, Dask for clusters.
 
 :class:`TaskRunner` runs a list of independent, pure tasks, yielding each result as it
 finishes (so a caller can show progress and save finished work). Scheduling never changes
@@ -8,15 +8,20 @@ task order, not in order of completion.
 
 Schedulers (``scheduler=``):
 
-* ``"local"`` (default): a :class:`concurrent.futures.ThreadPoolExecutor` of ``workers``
-  threads in this process, no Dask (the numba kernels run with ``nogil=True``; nothing is
-  pickled, the engine is built once and shared; ``distributed`` is not even imported).
-* ``"fork"``: ``workers`` processes forked from this one when the tasks start (Linux;
-  elsewhere the thread pool). A budget builds its engines and their sensitivities first
+* ``"local"`` (the default of :class:`TaskRunner`): a
+  :class:`concurrent.futures.ThreadPoolExecutor` of ``workers`` threads in this process, no
+  Dask (the numba kernels run with ``nogil=True``; nothing is pickled, the engine is built
+  once and shared; ``distributed`` is not even imported). The tasks' many small numpy calls
+  and error draws hold the GIL, so the threads overlap only partly.
+* ``"fork"`` (the default of the ``budget`` and ``sweep`` commands): this process and
+  ``workers - 1`` processes forked from it when the tasks start (Linux; elsewhere the
+  thread pool). A budget builds its engines and their sensitivities first
   (:attr:`TaskRunner.forks`), so every worker inherits them (built once in all) together
-  with the imported modules and the loaded compiled kernels; no GIL is shared (the tasks'
-  many small numpy calls and error draws hold it, so threads overlap little). Tasks and
-  results are pickled (a few hundred kB a task), in batches. ``workers = 1`` runs the
+  with the imported modules; no GIL is shared. This process runs the front of the task
+  list, the workers the back (see :meth:`TaskRunner._run_forked`): the budget puts first the
+  tasks that call the compiled kernels and, when they are few, keeps them here, so numba's
+  set-up (about 0.5 s at the first call) is paid once while the workers run the others.
+  Tasks and results are pickled (about 0.3 MB a task), in batches. ``workers = 1`` runs the
   tasks in this process.
 * ``"dask"``: a ``distributed.LocalCluster`` of ``workers`` single-threaded workers in this
   process (threads; the Dask machinery without the network, for comparison and debugging
@@ -104,7 +109,7 @@ class TaskRunner:
         if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             return "in-process, sequential"
         if self.scheduler == "fork" and self._fork:
-            return f"{self.workers} forked worker processes"
+            return f"this process and {self.workers - 1} forked worker process{'es' if self.workers > 2 else ''}"
         if self.scheduler in ("local", "fork"):
             return f"thread pool, {self.workers} thread{s}"
         if self.scheduler == "dask":

@@ -35,14 +35,15 @@ def add_common_run_options(p) -> None:
     p.add_argument("--plot", metavar="DIR", help="write figures (PNG and SVG) into DIR (created if missing)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     g = p.add_argument_group("execution")
-    g.add_argument("--scheduler", default="local",
-                   help="'local' (default: a pool of threads in this process, no Dask), 'fork' (worker "
-                        "processes forked from this one once the engine is built), 'dask' (a Dask local cluster "
+    g.add_argument("--scheduler", default="fork",
+                   help="'fork' (default: worker processes forked from this one once the engine is built, "
+                        "sharing the tasks with it; a pool of threads where fork is unavailable), 'local' (a pool "
+                        "of threads in this process, no Dask), 'dask' (a Dask local cluster "
                         "of threads), 'processes' (a Dask local cluster of worker processes), 'sync' "
                         "(one task after another), or the address of a running Dask scheduler like "
                         "tcp://host:8786 (see docs/budget.md, 'Beyond one machine')")
-    g.add_argument("--workers", type=int, help="local threads or worker processes (default: the number of cores; "
-                                               "ignored with a scheduler address)")
+    g.add_argument("--workers", type=int, help="local threads or processes, this one included with 'fork' (default: "
+                                               "the number of cores; ignored with a scheduler address)")
     g.add_argument("--runs-per-task", type=int, default=10,
                    help="Monte Carlo runs per task (default 10; does not change the numbers)")
     g.add_argument("--output-step", type=float, default=60.0, help="time step of the error histories, s (default 60)")
