@@ -82,3 +82,18 @@ def test_noise_stream_is_the_simulators():
     from rins_cal.linear.engine import NOISE_STREAM
     from rins_cal.simulate import NOISE_STREAM as SIM
     assert NOISE_STREAM == SIM
+
+
+def test_threads_filling_one_store_at_once(short, ref, tmp_path, monkeypatch):
+    """Two threads computing and writing the same entries (the thread pool on an empty
+    store) leave whole entries, which the next command reads back bit for bit."""
+    from rins_cal.parallel import TaskRunner
+    cache = B.ResultCache(tmp_path / "rows")
+    B._ENGINES.clear()
+    with TaskRunner("local", 2) as tr:
+        _same(ref, B.run_budget(short, cache=cache, runner=tr, **KW))
+    B._ENGINES.clear()
+    with monkeypatch.context() as m:
+        _no_discretisation(m)
+        _same(ref, B.run_budget(short, cache=cache, **KW))
+    B._ENGINES.clear()

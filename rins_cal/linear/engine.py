@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -338,16 +339,17 @@ class LinearEngine:
         """The arrays ``name`` from the store when it has them with ``shapes`` (None: any
         length on that axis), else ``compute()`` (a dict of arrays), saved to the store."""
         st = self.store
-        if st is not None:
+        if st is None:
+            return {k: np.asarray(v) for k, v in compute().items()}
+        with _STORE_LOCK:       # threads of one process never write the same entry at once
             got = st.load(name)
             if got is not None and all(
                     k in got and got[k].ndim == len(shp) and all(a is None or a == b for a, b in zip(shp, got[k].shape))
                     for k, shp in shapes.items()):
                 return got
-        arrays = {k: np.asarray(v) for k, v in compute().items()}
-        if st is not None:
+            arrays = {k: np.asarray(v) for k, v in compute().items()}
             st.save(name, arrays)
-        return arrays
+            return arrays
 
     # --------------------------------------------------------------------- pieces
     def _build_pieces(self):
@@ -772,6 +774,9 @@ class LinearEngine:
 
 
 _STEP_FIELDS = ("phi", "sqrt_qd", "qd", "wxx", "c0")
+#: held while an engine reads, computes and writes an entry of its store (re-entrant: an
+#: entry's computation may need another entry)
+_STORE_LOCK = threading.RLock()
 
 
 def _quad_diag(h: np.ndarray, p: np.ndarray) -> np.ndarray:
