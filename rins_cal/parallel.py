@@ -1,4 +1,4 @@
-"""Independent tasks: a thread pool by default, forked processes, Dask for clusters.
+"""Independent tasks: forked processes, a thread pool, Dask for clusters.
 
 :class:`TaskRunner` runs a list of independent, pure tasks, yielding each result as it
 finishes (so a caller can show progress and save finished work). Scheduling never changes
@@ -8,15 +8,20 @@ task order, not in order of completion.
 
 Schedulers (``scheduler=``):
 
-* ``"local"`` (default): a :class:`concurrent.futures.ThreadPoolExecutor` of ``workers``
-  threads in this process, no Dask (the numba kernels run with ``nogil=True``; nothing is
-  pickled, the engine is built once and shared; ``distributed`` is not even imported).
-* ``"fork"``: ``workers`` processes forked from this one when the tasks start (Linux;
-  elsewhere the thread pool). A budget builds its engines and their sensitivities first
+* ``"local"`` (the default of :class:`TaskRunner`): a
+  :class:`concurrent.futures.ThreadPoolExecutor` of ``workers`` threads in this process, no
+  Dask (the numba kernels run with ``nogil=True``; nothing is pickled, the engine is built
+  once and shared; ``distributed`` is not even imported). The tasks' many small numpy calls
+  and error draws hold the GIL, so the threads overlap only partly.
+* ``"fork"`` (the default of the ``budget`` and ``sweep`` commands): this process and
+  ``workers - 1`` processes forked from it when the tasks start (Linux; elsewhere the
+  thread pool). A budget builds its engines and their sensitivities first
   (:attr:`TaskRunner.forks`), so every worker inherits them (built once in all) together
-  with the imported modules and the loaded compiled kernels; no GIL is shared (the tasks'
-  many small numpy calls and error draws hold it, so threads overlap little). Tasks and
-  results are pickled (a few hundred kB a task), in batches. ``workers = 1`` runs the
+  with the imported modules; no GIL is shared. This process runs the front of the task
+  list, the workers the back (see :meth:`TaskRunner._run_forked`): the budget puts first the
+  tasks that call the compiled kernels and, when they are few, keeps them here, so numba's
+  set-up (about 0.5 s at the first call) is paid once while the workers run the others.
+  Tasks and results are pickled (about 0.3 MB a task), in batches. ``workers = 1`` runs the
   tasks in this process.
 * ``"dask"``: a ``distributed.LocalCluster`` of ``workers`` single-threaded workers in this
   process (threads; the Dask machinery without the network, for comparison and debugging
@@ -104,7 +109,7 @@ class TaskRunner:
         if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             return "in-process, sequential"
         if self.scheduler == "fork" and self._fork:
-            return f"{self.workers} forked worker processes"
+            return f"this process and {self.workers - 1} forked worker process{'es' if self.workers > 2 else ''}"
         if self.scheduler in ("local", "fork"):
             return f"thread pool, {self.workers} thread{s}"
         if self.scheduler == "dask":
@@ -159,15 +164,17 @@ class TaskRunner:
             self._cluster.close()
         self.client = self._cluster = self._pool = None
 
-    def run(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def run(self, fn: Callable, args_list: Sequence[tuple], *, here: int = 0) -> Iterator[tuple[int, Any]]:
         """Yield ``(index, fn(*args_list[index]))`` as tasks finish. On an exception (or
-        Ctrl-C in the caller) the remaining tasks are cancelled."""
+        Ctrl-C in the caller) the remaining tasks are cancelled. ``here``: with forked
+        workers, the first ``here`` tasks run in this process (see :meth:`_run_forked`);
+        the other schedulers ignore it."""
         if self.scheduler == "sync" or (self.scheduler == "fork" and self.workers == 1):
             for i, args in enumerate(args_list):
                 yield i, fn(*args)
             return
         if self._fork:
-            yield from self._run_forked(fn, args_list)
+            yield from self._run_forked(fn, args_list, here)
             return
         if self._pool is not None:
             yield from self._run_batches(fn, args_list, self._pool)
@@ -189,15 +196,52 @@ class TaskRunner:
         # pure=False: every task gets its own key (no hashing of the arguments, no merging)
         yield from _as_done([self.client.submit(fn, *args, pure=False) for args in args_list], first, cancel)
 
-    def _run_forked(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def _run_forked(self, fn: Callable, args_list: Sequence[tuple], here: int = 0) -> Iterator[tuple[int, Any]]:
+        """``workers - 1`` forked processes and this one share the tasks, in contiguous
+        batches. The first ``here`` tasks are this process's; every other batch is queued
+        for the forked workers, the last first. This process runs its own, then takes back,
+        one at a time, the queued batch nearest the front that no worker has started (a
+        cancelled future) until none is left: the front of the list runs here, the back in
+        the workers, balanced whatever the tasks cost. ``here`` is for the tasks that need
+        what is costly to set up and not set up when the workers are forked (the first call
+        of the compiled kernels loads numba's machinery, about half a second): set up once,
+        here, while the workers run the other tasks."""
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(args_list))),
+        size = max(1, len(args_list) // (10 * self.workers))
+        here = min(max(0, int(here)), len(args_list))
+
+        def cut(a, b):
+            return [list(range(i, min(b, i + size))) for i in range(a, b, size)]
+
+        batches = cut(0, here) + cut(here, len(args_list))
+        n_here = max(1, len(cut(0, here)))        # this process runs at least the first batch
+        pool = ProcessPoolExecutor(max_workers=min(self.workers - 1, max(1, len(batches) - n_here)),
                                    mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+        # the workers are forked at the first submit, after the caller's set-up
+        queued = [(pool.submit(_run_batch, fn, [args_list[i] for i in batches[b]]), b)
+                  for b in range(len(batches) - 1, n_here - 1, -1)]
+        mine = list(range(n_here - 1, -1, -1))    # popped from the end: front first
         try:
-            yield from self._run_batches(fn, args_list, pool)
+            with _DeferredInterrupt() as interrupt:
+                while mine or queued:
+                    if interrupt.hit:
+                        raise KeyboardInterrupt
+                    done = [(f, b) for f, b in queued if f.done()]
+                    queued = [q for q in queued if q not in done]
+                    for f, b in done:
+                        yield from zip(batches[b], f.result())
+                    if mine:
+                        b = mine.pop()
+                        yield from zip(batches[b], _run_batch(fn, [args_list[i] for i in batches[b]]))
+                        if not mine and queued and queued[-1][0].cancel():   # not started by a worker
+                            mine.append(queued.pop()[1])
+                    elif queued and not done:
+                        wait([f for f, _ in queued], timeout=0.2, return_when=FIRST_COMPLETED)
         finally:
+            for f, _ in queued:
+                f.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
 
     def _run_batches(self, fn: Callable, args_list: Sequence[tuple], pool) -> Iterator[tuple[int, Any]]:
