@@ -384,10 +384,7 @@ def ideal_kernel(k0, m, dt, nodes_t, nodes_w, nodes_seg, nodes_ph, node_ptr, seg
                     x1 += coil_b[seg, 1]
                     x2 += coil_b[seg, 2]
                 if turning:
-                    ad = a0 * x0 + a1 * x1 + a2 * x2
-                    y0 = a0 * ad + (x0 - a0 * ad) * c - (a1 * x2 - a2 * x1) * s
-                    y1 = a1 * ad + (x1 - a1 * ad) * c - (a2 * x0 - a0 * x2) * s
-                    y2 = a2 * ad + (x2 - a2 * ad) * c - (a0 * x1 - a1 * x0) * s
+                    y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, c, s)
                 else:
                     y0 = x0
                     y1 = x1
@@ -595,6 +592,16 @@ PHASOR_BLOCK = 256
 
 
 # ---------------------------------------------------------------------------- the fused kernel
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _about_axis(a0, a1, a2, x0, x1, x2, c, s):
+    """x turned about the unit axis a by the angle of cosine ``c`` and sine ``s``, the sense
+    of the turn frame (Rodrigues: a (a.x) + (x - a (a.x)) c - (a x x) s)."""
+    ad = a0 * x0 + a1 * x1 + a2 * x2
+    return (a0 * ad + (x0 - a0 * ad) * c - (a1 * x2 - a2 * x1) * s,
+            a1 * ad + (x1 - a1 * ad) * c - (a2 * x0 - a0 * x2) * s,
+            a2 * ad + (x2 - a2 * ad) * c - (a0 * x1 - a1 * x0) * s)
+
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _sincos_near(x, sr, cr, dx):
@@ -827,10 +834,7 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                                 x1 += coil_b[seg, 1]
                                 x2 += coil_b[seg, 2]
                             if turning:
-                                ad = a0 * x0 + a1 * x1 + a2 * x2
-                                y0 = a0 * ad + (x0 - a0 * ad) * cth - (a1 * x2 - a2 * x1) * s
-                                y1 = a1 * ad + (x1 - a1 * ad) * cth - (a2 * x0 - a0 * x2) * s
-                                y2 = a2 * ad + (x2 - a2 * ad) * cth - (a0 * x1 - a1 * x0) * s
+                                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, cth, s)
                                 if v == 0:
                                     y0 += a0 * dth
                                     y1 += a1 * dth
