@@ -9,12 +9,15 @@
 # printed after its report.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# as an installed package runs: bytecode cached (a sandbox that sets this recompiles every module
+# in every fresh process, 0.3-0.8 s a command)
+unset PYTHONDONTWRITEBYTECODE
 py="${1:-$( [ -x .venv/bin/python ] && echo .venv/bin/python || echo python)}"   # the README's venv when there is one
 out=docs/benchmarks-latest.txt
 tmp="$out.part$$"
 scratch="$(mktemp -d "${TMPDIR:-/tmp}/rins-cal-bench.XXXXXX")"
 trap 'rm -rf "$scratch" "$tmp"' EXIT
-benches="bench_startup bench_strapdown bench_simulate bench_linear bench_budget bench_scaling bench_fit
+benches="bench_startup bench_strapdown bench_simulate bench_kinematics bench_linear bench_budget bench_scaling bench_fit
  bench_navigate_read bench_moving bench_align bench_allan bench_import bench_design"
 start=$(date +%s)
 {
