@@ -96,6 +96,8 @@ def main() -> int:
             print(f"  {r.name:20s} MC {r.trms_mc / 1852:.4f} +- {r.trms_mc_stderr / 1852:.4f} NM, "
                   f"covariance {r.trms_cov / 1852:.4f} NM")
         return 0
+    import logging
+
     from distributed import LocalCluster
 
     import os
@@ -106,7 +108,10 @@ def main() -> int:
     for w in (1, 2):
         res[("threads", w)] = timed(sc, "local", w, args.runs, rpt)[0]
     for w in (1, 2):
-        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        # silence_logs: a worker's last heartbeat to a scheduler that is closing logs an ERROR with
+        # two tracebacks at shutdown (after the timing); a task's own failure still raises here
+        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None,
+                          silence_logs=logging.CRITICAL) as cl:
             res[("dask-processes", w)] = timed(sc, None, w, args.runs, rpt, cluster=cl)[0]
 
     def amdahl(kind):
@@ -157,12 +162,15 @@ def main() -> int:
         ax.plot(n, [w_cpu / model(k) for k in n], "-", color="tab:red",
                 label=f"model, forked workers on free cores (CPU times): {t_ser:.2f} s + {t_par:.2f} s / N")
         f1 = res[("forked", 1)]
-        ax.plot([1, 2], [f1 / f1, f1 / res[("forked", 2)]], "^", color="tab:red", ms=8,
+        # the three schedulers' points side by side (x 0.95, 1, 1.05) and open, so none hides another
+        ax.plot([0.95, 1.9], [f1 / f1, f1 / res[("forked", 2)]], "^", color="tab:red", ms=8,
                 label="forked workers (default), measured wall")
         h1 = res[("threads", 1)]
-        ax.plot([1, 2], [h1 / h1, h1 / res[("threads", 2)]], "o", color="tab:orange", label="thread pool, measured wall")
+        ax.plot([1, 2], [h1 / h1, h1 / res[("threads", 2)]], "o", color="tab:orange", ms=8, mfc="none", mew=1.8,
+                label="thread pool, measured wall")
         d1 = res[("dask-processes", 1)]
-        ax.plot([1, 2], [d1 / d1, d1 / res[("dask-processes", 2)]], "s", color="tab:green",
+        ax.plot([1.05, 2.1], [d1 / d1, d1 / res[("dask-processes", 2)]], "s", color="tab:green", ms=8, mfc="none",
+                mew=1.8,
                 label="Dask process cluster (tcp), measured wall")
         ax.set_xscale("log", base=2)
         ax.set_yscale("log", base=2)

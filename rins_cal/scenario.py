@@ -166,8 +166,8 @@ def scenario_from_dict(data: dict, source) -> Scenario:
     kw["magnetic_model"] = et.string("magnetic_model", "per-axis", choices=("isotropic", "per-axis", "full"))
     kw["draw_mode"] = et.string("draw", "normal", choices=("normal", "fixed"))
     kw["thermal_reading"] = et.string("thermal_reading", "lag", choices=THERMAL_READINGS)
-    for name in ("gyro_quantiser", "accel_quantiser"):
-        kw[name] = et.string(name, "counter", choices=QUANTISERS)
+    for qkey in ("gyro_quantiser", "accel_quantiser"):
+        kw[qkey] = et.string(qkey, "counter", choices=QUANTISERS)
     et.check_unknown()
     instrument = read_instrument(root, source, rate_hz)
     root.check_unknown()

@@ -86,3 +86,10 @@ def test_cli_simulate_writes_and_refuses_overwrite(tmp_path):
     r = subprocess.run(args + ["--seed", "9"], capture_output=True, text=True)
     assert r.returncode == 2 and "exists" in r.stderr
     assert out.read_bytes() == before
+
+
+@pytest.mark.parametrize("preset", ["jo2023", "realistic-rlg"])
+def test_scenario_keeps_its_name(preset):
+    """The name is the file's (a loop over the quantiser keys once overwrote it with
+    'accel_quantiser', which every budget and benchmark then printed as the scenario)."""
+    assert load_scenario(preset).name == preset
