@@ -35,8 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from .config import InputError, Table
-from .timing import Timing
+
+if TYPE_CHECKING:           # rins_cal.timing compiles kernels (numba): read only where a [timing] table is
+    from .timing import Timing
 # turntable (numba kernels) is imported where a table or base is built: reading a scheme needs it not
 
 __all__ = ["Instrument", "read_instrument", "read_turntable"]
@@ -185,6 +189,8 @@ def _read_timing(root: Table, rate_hz: float | None) -> Timing | None:
         raise tab.error("jitter", f"{tab.data['jitter']!r} is not below the sample interval {1.0 / rate_hz:g} s "
                         "(time stamps could run backwards)", fix=f"give a jitter below {1e3 / rate_hz:g} ms")
     tab.check_unknown()
+    from .timing import Timing
+
     return Timing(jitter, drop)
 
 

@@ -77,8 +77,7 @@ import numpy as np
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
            "quantise", "quantise_dithered", "triads_kernel", "QUANTISERS"]
 
-#: the quantiser models (``[errors] gyro_quantiser`` / ``accel_quantiser``)
-QUANTISERS = ("counter", "dithered")
+from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 
 
 def _gm_residual_factor(x: float) -> float:

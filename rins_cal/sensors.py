@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from . import sources as _src
-from .processes import QUANTISERS
+from .sources import QUANTISERS
 from .sources import CATHODE_LAYOUTS, N_PARAMS, OFFDIAG, PARAM_BLOCKS, REGISTRY, SOURCE
 
 __all__ = ["SOURCES", "SensorErrors", "ErrorTable", "OFFDIAG", "run_rng", "TURN_ONS"]

@@ -47,6 +47,8 @@ __all__ = ["Key", "Process", "ErrorSource", "REGISTRY", "SOURCE", "PARAM_BLOCKS"
 OFFDIAG = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
 #: cathode layouts: for each gyro (x, y, z), the IMU axis along which its cathode lies
 CATHODE_LAYOUTS = {"yzx": (1, 2, 0), "zxy": (2, 0, 1), "zzz": (2, 2, 2), "xyz": (0, 1, 2)}
+#: the quantiser models (``[errors] gyro_quantiser`` / ``accel_quantiser``; :mod:`rins_cal.processes`)
+QUANTISERS = ("counter", "dithered")
 
 #: Layout of the 45 constant error parameters stacked into one vector ``theta`` (SI).
 #: Matrices are stacked row-major (``thermal[i, j]`` at ``start + 3 i + j``);

@@ -93,3 +93,15 @@ def test_scenario_keeps_its_name(preset):
     """The name is the file's (a loop over the quantiser keys once overwrote it with
     'accel_quantiser', which every budget and benchmark then printed as the scenario)."""
     assert load_scenario(preset).name == preset
+
+
+def test_reading_a_scenario_and_the_fit_need_no_numba():
+    """A fresh ``rins-cal fit`` reads a scenario; neither that nor the fit package may pull in
+    numba (and through it scipy): about 0.5 s of every fresh fit (benchmarks/bench_fit.py)."""
+    import subprocess
+    import sys
+    code = ("import sys; from rins_cal.scenario import load_scenario; load_scenario('jo2023'); "
+            "import rins_cal.fit, rins_cal.fit.consistency, rins_cal.fit.select; "
+            "print('numba' in sys.modules, 'scipy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False"]
