@@ -61,6 +61,7 @@ The derivations and the validation figures are in ``docs/navigation.md``.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numba
@@ -314,7 +315,7 @@ def _qexp_parts(a2):
     return math.cos(0.5 * a), math.sin(0.5 * a) / a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, sc_e, every, upd0, s0,
                 out_t, out_dlat, out_dlon, out_v, out_q, out_pe, t0, moving, ref, rstride):
     """Navigate samples 0 .. n_smp-1 of ``dth``/``dv`` (updates of two samples; an odd
@@ -326,12 +327,12 @@ def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, 
     the offset (exact to round-off below 0.01 rad); divisions by constants are products
     with their reciprocals.
 
-    Moving base (``moving`` > 0): ``ref[j]`` (n_smp, 4) is the IMU's true latitude and
+    Moving base (``moving`` > 0): ``ref[:, j]`` (4, n_smp) is the IMU's true latitude and
     longitude offsets from the site, height and vertical velocity at the end of sample
     j; the position error is taken against the true track; with ``moving`` = 2 the
     vertical channel follows the reference (height in the radii, v_U in the Coriolis
     term) instead of being held. ``rstride`` = 2 (``moving`` = 1 only, with an even
-    ``n_smp``): ``ref`` holds the update ends alone, ``ref[i]`` at the end of sample 2 i + 1."""
+    ``n_smp``): ``ref`` holds the update ends alone, ``ref[:, i]`` at the end of sample 2 i + 1."""
     q0 = st[0]
     q1 = st[1]
     q2 = st[2]
@@ -390,8 +391,8 @@ def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, 
             sl = math.sin(lat0 + dm)
             cl = math.cos(lat0 + dm)
         if moving == 2:
-            altm = ref[jm, 2]
-            vum = ref[jm, 3]
+            altm = ref[2, jm]
+            vum = ref[3, jm]
         else:
             altm = alt
             vum = 0.0
@@ -519,8 +520,8 @@ def _nav_kernel(dth, dv, n_smp, h, st, lat0, alt, irm0, lat_off, lon_off, sc_n, 
         ee = (dlon + lon_off) * sc_e
         if moving > 0:
             je = (k - 1) // rstride
-            en -= ref[je, 0] * sc_n
-            ee -= ref[je, 1] * sc_e
+            en -= ref[0, je] * sc_n
+            ee -= ref[1, je] * sc_e
         r2n = en * en + ee * ee
         acc += 0.5 * tt * (r2 + r2n)
         r2 = r2n
@@ -573,69 +574,127 @@ def _moving_reference(data: ImuData, site, vertical: str):
 _TRACK_CHANNELS = ("yaw", "pitch", "roll", "sway", "surge", "heave")
 
 
-@numba.njit(cache=True)
+#: samples of the track computed per block: the channel pass fills a block, the vector pass
+#: turns it into the track (small enough to stay in the first-level cache)
+_TRACK_BLOCK = 512
+
+# sin x = x (1 - x^2/3! (1 - x^2/(4 5) (1 - ...))): the nested factors of the Taylor series to
+# x^23; for |x| <= pi/2 the truncation is below 5e-21 relative (x^25 / 25!), under round-off
+_SIN_TERMS = tuple(1.0 / ((2 * k) * (2 * k + 1)) for k in range(1, 12))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sin_small(x):
+    """sin x for |x| <= pi/2 by the nested Taylor series (branch-free: it vectorises)."""
+    z = x * x
+    r = 1.0
+    for k in range(10, -1, -1):
+        r = 1.0 - z * _SIN_TERMS[k] * r
+    return x * r
+
+
+@numba.njit(cache=True, nogil=True)
 def _track_kernel(t_first, h, n, amp, omega, phase, ptr, lever, m0, mh, inv_m, inv_n_cos, alt, out):
-    """The reference track of :func:`_track` at ``t_first + j h``, j < n, compiled: each
-    sinusoid ``a sin(w t + p)`` is started exactly and then advanced by the rotation
-    ``(s, c) <- (s cw + c sw, c cw - s sw)`` (six flops a sample; over a chunk of 65 536
-    samples the recurrence drifts by 1e-14 relative), the lever arm turned as in
-    :meth:`rins_cal.moored.MooredMotion.imu_position` (the cosines of the angles, below
-    90 deg by the motion file's checks, as sqrt(1 - sin^2))."""
+    """The reference track of :func:`_track` at ``t_first + j h``, j < n, compiled, into
+    ``out`` (4, n): the lever arm turned as in :meth:`rins_cal.moored.MooredMotion.imu_position`
+    (the cosines of the angles, below 90 deg by the motion file's checks, as sqrt(1 - sin^2)).
+
+    By blocks of :data:`_TRACK_BLOCK` samples, three passes without recurrences across
+    samples (loops the compiler vectorises): the channels, each sinusoid ``a sin(w t + p)``
+    started exactly at the block's first sample (libm) and carried through the block by the
+    angle-sum formulas with ``sin, cos(w i h)`` tabulated once a call (a few ulp); the
+    angles' sines (the Taylor series of :func:`_sin_small` where every angle of the block is
+    within pi/2, libm otherwise); the lever arm and the track."""
     nc = len(amp)
-    s = np.empty(nc)
-    c = np.empty(nc)
-    cw = np.empty(nc)
-    sw = np.empty(nc)
+    B = _TRACK_BLOCK
+    ct = np.empty((nc, B))
+    st = np.empty((nc, B))
     for k in range(nc):
-        arg = omega[k] * t_first + phase[k]
-        s[k] = math.sin(arg)
-        c[k] = math.cos(arg)
-        cw[k] = math.cos(omega[k] * h)
-        sw[k] = math.sin(omega[k] * h)
-    val = np.empty(6)
-    der = np.empty(6)
+        for i in range(B):
+            ct[k, i] = math.cos(omega[k] * (i * h))
+            st[k, i] = math.sin(omega[k] * (i * h))
+    val = np.empty((6, B))
+    der = np.empty((6, B))
+    sn = np.empty((3, B))
     lx, ly, lz = lever[0], lever[1], lever[2]
-    for j in range(n):
+    # the matrices' elements as scalars: the loops then load nothing but the blocks
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = (m0[0, 0], m0[0, 1], m0[0, 2], m0[1, 0], m0[1, 1], m0[1, 2],
+                                                   m0[2, 0], m0[2, 1], m0[2, 2])
+    h00, h01, h02, h10, h11, h12, h20, h21, h22 = (mh[0, 0], mh[0, 1], mh[0, 2], mh[1, 0], mh[1, 1], mh[1, 2],
+                                                   mh[2, 0], mh[2, 1], mh[2, 2])
+    for j0 in range(0, n, B):
+        nb = min(B, n - j0)
+        # ---- the channels
         for ch in range(6):
-            a = 0.0
-            b = 0.0
+            for i in range(nb):
+                val[ch, i] = 0.0
+                der[ch, i] = 0.0
             for k in range(ptr[ch], ptr[ch + 1]):
-                a += amp[k] * s[k]
-                b += amp[k] * omega[k] * c[k]
-            val[ch] = a
-            der[ch] = b
-        for k in range(nc):
-            sk = s[k]
-            s[k] = sk * cw[k] + c[k] * sw[k]
-            c[k] = c[k] * cw[k] - sk * sw[k]
-        # Ry(roll), Rx(pitch), Rz(-yaw) with their derivatives
-        sr = math.sin(val[2])
-        cr = math.sqrt(1.0 - sr * sr)
-        x1 = cr * lx + sr * lz
-        z1 = -sr * lx + cr * lz
-        dx1 = der[2] * z1
-        dz1 = -der[2] * x1
-        sp = math.sin(val[1])
-        cp = math.sqrt(1.0 - sp * sp)
-        y2 = cp * ly - sp * z1
-        z2 = sp * ly + cp * z1
-        dy2 = -sp * dz1 - der[1] * z2
-        dz2 = cp * dz1 + der[1] * y2
-        sy = math.sin(val[0])
-        cy = math.sqrt(1.0 - sy * sy)
-        x3 = cy * x1 + sy * y2
-        y3 = -sy * x1 + cy * y2
-        dx3 = cy * dx1 + sy * dy2 + der[0] * y3
-        dy3 = -sy * dx1 + cy * dy2 - der[0] * x3
-        pe = mh[0, 0] * val[3] + mh[0, 1] * val[4] + mh[0, 2] * val[5] + m0[0, 0] * x3 + m0[0, 1] * y3 + m0[0, 2] * z2
-        pn = mh[1, 0] * val[3] + mh[1, 1] * val[4] + mh[1, 2] * val[5] + m0[1, 0] * x3 + m0[1, 1] * y3 + m0[1, 2] * z2
-        pu = mh[2, 0] * val[3] + mh[2, 1] * val[4] + mh[2, 2] * val[5] + m0[2, 0] * x3 + m0[2, 1] * y3 + m0[2, 2] * z2
-        vu = (mh[2, 0] * der[3] + mh[2, 1] * der[4] + mh[2, 2] * der[5] + m0[2, 0] * dx3 + m0[2, 1] * dy3
-              + m0[2, 2] * dz2)
-        out[j, 0] = pn * inv_m
-        out[j, 1] = pe * inv_n_cos
-        out[j, 2] = alt + pu
-        out[j, 3] = vu
+                arg = omega[k] * (t_first + j0 * h) + phase[k]
+                s0 = amp[k] * math.sin(arg)
+                c0 = amp[k] * math.cos(arg)
+                w = omega[k]
+                for i in range(nb):
+                    val[ch, i] += s0 * ct[k, i] + c0 * st[k, i]
+                    der[ch, i] += w * (c0 * ct[k, i] - s0 * st[k, i])
+        big = 0.0
+        for ch in range(3):
+            for i in range(nb):
+                big = max(big, abs(val[ch, i]))
+        # ---- the angles' sines
+        if big <= 0.5 * math.pi:
+            for ch in range(3):
+                for j in range(nb):
+                    sn[ch, j] = _sin_small(val[ch, j])
+        else:
+            for ch in range(3):
+                for j in range(nb):
+                    sn[ch, j] = math.sin(val[ch, j])
+        # ---- Ry(roll), Rx(pitch), Rz(-yaw) with their derivatives, and the track
+        for j in range(nb):
+            sr = sn[2, j]
+            cr = math.sqrt(1.0 - sr * sr)
+            x1 = cr * lx + sr * lz
+            z1 = -sr * lx + cr * lz
+            dx1 = der[2, j] * z1
+            dz1 = -der[2, j] * x1
+            sp = sn[1, j]
+            cp = math.sqrt(1.0 - sp * sp)
+            y2 = cp * ly - sp * z1
+            z2 = sp * ly + cp * z1
+            dy2 = -sp * dz1 - der[1, j] * z2
+            dz2 = cp * dz1 + der[1, j] * y2
+            sy = sn[0, j]
+            cy = math.sqrt(1.0 - sy * sy)
+            x3 = cy * x1 + sy * y2
+            y3 = -sy * x1 + cy * y2
+            dx3 = cy * dx1 + sy * dy2 + der[0, j] * y3
+            dy3 = -sy * dx1 + cy * dy2 - der[0, j] * x3
+            v3 = val[3, j]
+            v4 = val[4, j]
+            v5 = val[5, j]
+            pe = h00 * v3 + h01 * v4 + h02 * v5 + g00 * x3 + g01 * y3 + g02 * z2
+            pn = h10 * v3 + h11 * v4 + h12 * v5 + g10 * x3 + g11 * y3 + g12 * z2
+            pu = h20 * v3 + h21 * v4 + h22 * v5 + g20 * x3 + g21 * y3 + g22 * z2
+            vu = h20 * der[3, j] + h21 * der[4, j] + h22 * der[5, j] + g20 * dx3 + g21 * dy3 + g22 * dz2
+            out[0, j0 + j] = pn * inv_m
+            out[1, j0 + j] = pe * inv_n_cos
+            out[2, j0 + j] = alt + pu
+            out[3, j0 + j] = vu
+
+
+def _track_soa(motion, site, t_first: float, h: float, n: int) -> np.ndarray:
+    """(4, n): :func:`_track`'s rows as the navigation kernel reads them."""
+    ch = [motion.channels[k] for k in _TRACK_CHANNELS]
+    ptr = np.concatenate([[0], np.cumsum([len(w.amp) for w in ch])]).astype(np.int64)
+    amp, om, ph = (np.ascontiguousarray(np.concatenate([getattr(w, a) for w in ch] + [np.zeros(0)]))
+                   for a in ("amp", "omega", "phase"))
+    m0, n0 = (float(x) for x in earth.principal_radii(site[0], site[2]))
+    out = np.empty((4, n))
+    _track_kernel(float(t_first), float(h), int(n), amp, om, ph, ptr, np.ascontiguousarray(motion.lever_b, float),
+                  np.ascontiguousarray(motion.mean, float), np.ascontiguousarray(motion._heading_mat(), float),
+                  1.0 / m0, 1.0 / (n0 * math.cos(site[0])), float(site[2]), out)
+    return out
 
 
 def _track(motion, site, t_first: float, h: float, n: int) -> np.ndarray:
@@ -644,16 +703,7 @@ def _track(motion, site, t_first: float, h: float, n: int) -> np.ndarray:
     radii at the mooring point (as :func:`rins_cal.moving_truth.reference_track`), that of
     :meth:`rins_cal.moored.MooredMotion.imu_position` (``tests/test_moored.py``: equal to
     1e-12 m), compiled."""
-    ch = [motion.channels[k] for k in _TRACK_CHANNELS]
-    ptr = np.concatenate([[0], np.cumsum([len(w.amp) for w in ch])]).astype(np.int64)
-    amp, om, ph = (np.ascontiguousarray(np.concatenate([getattr(w, a) for w in ch] + [np.zeros(0)]))
-                   for a in ("amp", "omega", "phase"))
-    m0, n0 = (float(x) for x in earth.principal_radii(site[0], site[2]))
-    out = np.empty((n, 4))
-    _track_kernel(float(t_first), float(h), int(n), amp, om, ph, ptr, np.ascontiguousarray(motion.lever_b, float),
-                  np.ascontiguousarray(motion.mean, float), np.ascontiguousarray(motion._heading_mat(), float),
-                  1.0 / m0, 1.0 / (n0 * math.cos(site[0])), float(site[2]), out)
-    return out
+    return _track_soa(motion, site, t_first, h, n).T
 
 
 def navigate(data: ImuData, init: NavState | None = None, *, output_step: float | None = None,
@@ -696,7 +746,7 @@ def navigate(data: ImuData, init: NavState | None = None, *, output_step: float 
     out_pe[0] = [lat_off * sc_n, lon_off * sc_e]
     ref_end = np.zeros(4)
     if mode:
-        ref_end = _track(motion, site, t0, h, 1)[0]
+        ref_end = _track_soa(motion, site, t0, h, 1)[:, 0]
         out_pe[0] -= [ref_end[0] * sc_n, ref_end[1] * sc_e]
     r20 = float(out_pe[0] @ out_pe[0])
     st = np.array([q0[0], q0[1], q0[2], q0[3], v0[0], v0[1], v0[0], v0[1], 0.0, 0.0, r20, 0.0, 1.0])
@@ -704,18 +754,32 @@ def navigate(data: ImuData, init: NavState | None = None, *, output_step: float 
     if mode:
         chunk = min(chunk, 1 << 16)          # the reference track is computed chunk by chunk
     upd = 0
-    ref = np.zeros((1, 4))
+    ref = np.zeros((4, 1))
+
+    def track(c0):
+        # the track of the chunk at offset c0: at the update ends (held) or every sample
+        m = min(chunk, n - c0)
+        rstride = 2 if mode == 1 and m % 2 == 0 else 1
+        return rstride, _track_soa(motion, site, t0 + (c0 + rstride) * h, rstride * h, m // rstride)
+
+    # the next chunk's track is computed on a second thread while the kernel runs this
+    # chunk (both release the GIL); the numbers do not depend on it
+    pool = ThreadPoolExecutor(max_workers=1) if mode and n > chunk else None
+    ahead = None
     for c0, (dth_c, dv_c) in iter_chunks(data, k0, k0 + n, chunk):   # CRC-checked when memory-mapped
         m = len(dth_c)
-        rstride = 2 if mode == 1 and m % 2 == 0 else 1      # held: the track at the update ends only
+        rstride = 1
         if mode:
-            ref = _track(motion, site, t0 + (c0 + rstride) * h, rstride * h, m // rstride)
-            ref_end = ref[-1]
+            rstride, ref = ahead.result() if ahead is not None else track(c0)
+            ref_end = ref[:, -1]
+            ahead = pool.submit(track, c0 + m) if pool is not None and c0 + m < n else None
         upd = _nav_kernel(dth_c, dv_c, m, h, st, init.lat, init.alt,
                           irm0, lat_off, lon_off, sc_n, sc_e, every, upd, c0, out_t, out_dlat, out_dlon, out_v, out_q,
                           out_pe, t0, mode, ref, rstride)
         if progress is not None:
             progress(c0 + m, n)
+    if pool is not None:
+        pool.shutdown()
     rows = int(st[_ROW])
     q_end = st[_Q0:_Q3 + 1].copy()
     last = {"dlat": st[_DLAT], "dlon": st[_DLON], "vel": np.array([st[_VE], st[_VN], 0.0]), "q": q_end,

@@ -272,23 +272,24 @@ def test_moving_base_simulation_and_strapdown_10h_100hz(moored_nav_10h):
 
 
 def test_navigator_track_equals_the_truth_track():
-    """The navigator's compiled reference track (sinusoids by recurrence, the lever arm
-    turned elementwise) and the motion's elementwise position against the full
-    kinematics of rins_cal.moving_truth.reference_track, on the random sea state (192
-    sinusoids) over a chunk of 65 536 samples at 100 Hz."""
+    """The navigator's compiled reference track (sinusoids started exactly at each block
+    and carried by tabulated angle sums, the angles' sines by series, the lever arm turned
+    elementwise) and the motion's elementwise position against the full kinematics of
+    rins_cal.moving_truth.reference_track, on the random sea state (192 sinusoids) and
+    the moored preset over a chunk of 65 536 samples at 100 Hz (found: 4.5e-13 m)."""
     from rins_cal.moving_truth import reference_track
     from rins_cal.navigate import _track
     sc = load_scenario("jo2023")
     site = sc.site
-    for mot in (load_motion("sea-state-4").with_mean(sc.mat_nb), _motion()):
+    for mot in (load_motion("sea-state-4").with_mean(sc.mat_nb), _motion(), load_motion("moored-5deg-8s")):
         t0, h, n = 1234.5, 0.01, 1 << 16
         t = t0 + np.arange(n) * h
         ref = reference_track(mot, site, t)
         got = _track(mot, (site.lat, site.lon, site.alt), t0, h, n)
         rm, rn = earth.principal_radii(site.lat, site.alt)
-        assert np.abs((got[:, 0] - ref[:, 0]) * rm).max() < 1e-11
-        assert np.abs((got[:, 1] - ref[:, 1]) * rn).max() < 1e-11
-        assert np.abs(got[:, 2:] - ref[:, 2:]).max() < 1e-11
+        assert np.abs((got[:, 0] - ref[:, 0]) * rm).max() < 3e-12
+        assert np.abs((got[:, 1] - ref[:, 1]) * rn).max() < 3e-12
+        assert np.abs(got[:, 2:] - ref[:, 2:]).max() < 3e-12
         p, v = mot.imu_position(t[:5000])
         tr = mot.imu_track(t[:5000])
         assert np.abs(p - tr["pos_n"]).max() < 1e-14 and np.abs(v - tr["vel_n"]).max() < 1e-14
