@@ -75,7 +75,7 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "quantise_dithered", "triads_kernel", "QUANTISERS"]
+           "quantise", "quantise_dithered", "triad_kernel", "innovation_step", "finish_axis", "draw_block", "DRAW_BLOCK", "QUANTISERS"]
 
 from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 
@@ -141,7 +141,7 @@ class TriadProcess:
         return self.gm[3] + self.rrw[3]
 
     def innovations(self, white_sigma: float) -> np.ndarray:
-        """The constants of :func:`triads_kernel` for white noise of 1-sigma ``white_sigma``
+        """The constants of :func:`triad_kernel` for white noise of 1-sigma ``white_sigma``
         a sample: (white sigma, active, phi, H0, H1, Q0, Q1, A0, A1, A Q A^T, R) with R the
         white variance plus the integral residuals (module docstring)."""
         phi, s_gm, w_gm, _ = self.gm
@@ -214,110 +214,126 @@ def quantise_dithered(x, q, remainder, last, dither):
             last[c] = dither[j, c]
 
 
-@numba.njit(cache=True, nogil=True)
-def triads_kernel(dth, dv, fin_g, rng_g, coef_g, cov_g, xhat_g, q_g, dith_g, rem_g, last_g, rngd_g,
-                  fin_a, rng_a, coef_a, cov_a, xhat_a, q_a, dith_a, rem_a, last_a, rngd_a):
-    """The stochastic part of the two sensor triads and their quantisers, in place on the
-    deterministic increments ``dth`` and ``dv`` ``(m, 3)``; a triad whose ``fin_*`` is False is
-    left alone. Per triad:
+@numba.njit(cache=True, nogil=True, inline="always")
+def innovation_step(p00, p01, p11, c):
+    """One step of the innovations form's deterministic recursion (module docstring), common to
+    the three axes of a triad: from the error covariance (P00, P01, P11) and the constants ``c``
+    of :meth:`TriadProcess.innovations`, the next covariance, the gains (K0, K1) and sqrt(S)."""
+    ph, h0, h1, q0, q1, a0, a1, aq, rr = c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10]
+    hp0 = h0 * p00 + h1 * p01
+    hp1 = h0 * p01 + h1 * p11
+    s = h0 * hp0 + h1 * hp1 + aq + rr
+    c0 = ph * hp0 + q0 * a0
+    c1 = hp1 + q1 * a1
+    inv = 1.0 / s
+    k0 = c0 * inv
+    k1 = c1 * inv
+    return ph * ph * p00 + q0 - k0 * c0, ph * p01 - k0 * c1, p11 + q1 - k1 * c1, k0, k1, math.sqrt(s)
 
-    ``coef`` from :meth:`TriadProcess.innovations`: with the processes active each sample adds
-    the innovations form's output (module docstring; ``cov`` (P00, P01, P11) and ``xhat``
-    ``(3, 2)`` carried), else ``rng``'s white noise times ``coef[0]`` (numpy's draws, three a
-    sample in axis order; 0: none drawn). Then, ``q > 0``, the counter (``dith`` False) or the
-    dithered counter (dither angles ``q * rngd.random()``, three a sample), remainder ``rem``
-    and last dither angle ``last`` carried. Each stream is drawn in its own order, so the
-    numbers are those of the triads one after the other; side by side in one loop the two
-    triads' recursions overlap in the processor."""
-    m = dth.shape[0]
-    # gyro constants
-    act_g = fin_g and coef_g[1] > 0.0
-    wg = coef_g[0] if fin_g else 0.0
-    phg, h0g, h1g, q0g, q1g, a0g, a1g, aqg, rrg = (coef_g[2], coef_g[3], coef_g[4], coef_g[5], coef_g[6],
-                                                   coef_g[7], coef_g[8], coef_g[9], coef_g[10])
-    qg = q_g if fin_g else 0.0
-    dg = dith_g and qg > 0.0
-    g00, g01, g11 = cov_g[0], cov_g[1], cov_g[2]
-    # accelerometer constants
-    act_a = fin_a and coef_a[1] > 0.0
-    wa = coef_a[0] if fin_a else 0.0
-    pha, h0a, h1a, q0a, q1a, a0a, a1a, aqa, rra = (coef_a[2], coef_a[3], coef_a[4], coef_a[5], coef_a[6],
-                                                   coef_a[7], coef_a[8], coef_a[9], coef_a[10])
-    qa = q_a if fin_a else 0.0
-    da = dith_a and qa > 0.0
-    a00, a01, a11 = cov_a[0], cov_a[1], cov_a[2]
-    gk0 = gk1 = gss = ak0 = ak1 = ass = 0.0
-    # the two triads' steps are written out one after the other, not shared through a helper:
-    # compiled helpers taking the state arrays made this loop four times slower (measured)
-    for j in range(m):
-        if act_g:
-            hp0 = h0g * g00 + h1g * g01
-            hp1 = h0g * g01 + h1g * g11
-            s = h0g * hp0 + h1g * hp1 + aqg + rrg
-            c0 = phg * hp0 + q0g * a0g
-            c1 = hp1 + q1g * a1g
-            inv = 1.0 / s
-            gk0 = c0 * inv
-            gk1 = c1 * inv
-            g00 = phg * phg * g00 + q0g - gk0 * c0
-            g01 = phg * g01 - gk0 * c1
-            g11 = g11 + q1g - gk1 * c1
-            gss = math.sqrt(s)
-        if act_a:
-            hp0 = h0a * a00 + h1a * a01
-            hp1 = h0a * a01 + h1a * a11
-            s = h0a * hp0 + h1a * hp1 + aqa + rra
-            c0 = pha * hp0 + q0a * a0a
-            c1 = hp1 + q1a * a1a
-            inv = 1.0 / s
-            ak0 = c0 * inv
-            ak1 = c1 * inv
-            a00 = pha * pha * a00 + q0a - ak0 * c0
-            a01 = pha * a01 - ak0 * c1
-            a11 = a11 + q1a - ak1 * c1
-            ass = math.sqrt(s)
-        for c in range(3):
-            if fin_g:
-                x = dth[j, c]
-                if act_g:
-                    e = gss * rng_g.standard_normal()
-                    x = x + (h0g * xhat_g[c, 0] + h1g * xhat_g[c, 1] + e)
-                    xhat_g[c, 0] = phg * xhat_g[c, 0] + gk0 * e
-                    xhat_g[c, 1] = xhat_g[c, 1] + gk1 * e
-                elif wg > 0.0:
-                    x = x + rng_g.standard_normal() * wg
-                if qg > 0.0:
-                    if dg:
-                        d = qg * rngd_g.random()
-                        dd = d - last_g[c]
-                        count, r = _count(rem_g[c] + x + dd, qg)
-                        x = count * qg - dd
-                        last_g[c] = d
-                    else:
-                        count, r = _count(rem_g[c] + x, qg)
-                        x = count * qg
-                    rem_g[c] = r
-                dth[j, c] = x
-            if fin_a:
-                x = dv[j, c]
-                if act_a:
-                    e = ass * rng_a.standard_normal()
-                    x = x + (h0a * xhat_a[c, 0] + h1a * xhat_a[c, 1] + e)
-                    xhat_a[c, 0] = pha * xhat_a[c, 0] + ak0 * e
-                    xhat_a[c, 1] = xhat_a[c, 1] + ak1 * e
-                elif wa > 0.0:
-                    x = x + rng_a.standard_normal() * wa
-                if qa > 0.0:
-                    if da:
-                        d = qa * rngd_a.random()
-                        dd = d - last_a[c]
-                        count, r = _count(rem_a[c] + x + dd, qa)
-                        x = count * qa - dd
-                        last_a[c] = d
-                    else:
-                        count, r = _count(rem_a[c] + x, qa)
-                        x = count * qa
-                    rem_a[c] = r
-                dv[j, c] = x
-    cov_g[0], cov_g[1], cov_g[2] = g00, g01, g11
-    cov_a[0], cov_a[1], cov_a[2] = a00, a01, a11
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def finish_axis(x, z, u, act, ss, k0, k1, c, xh0, xh1, q, dith, rem, last):
+    """One axis of one sample: the deterministic increment ``x`` plus the innovations form's
+    output (``act``; predicted state (xh0, xh1), gains from :func:`innovation_step`) or the
+    white noise ``c[0] z``, ``z`` the axis's standard normal draw (0 when neither is on), then
+    the counter of quantum ``q`` (``q > 0``; ``dith``: the dithered counter, dither angle
+    ``q u``, ``u`` the axis's uniform draw), remainder ``rem`` and last dither angle ``last``
+    carried. Returns (x, xh0, xh1, rem, last). The draws are the caller's, so each stream is
+    drawn where its loop runs (a generator passed down costs more than the step)."""
+    if act:
+        e = ss * z
+        x = x + (c[3] * xh0 + c[4] * xh1 + e)
+        xh0 = c[2] * xh0 + k0 * e
+        xh1 = xh1 + k1 * e
+    elif c[0] > 0.0:
+        x = x + z * c[0]
+    if q > 0.0:
+        if dith:
+            d = q * u
+            dd = d - last
+            count, r = _count(rem + x + dd, q)
+            x = count * q - dd
+            last = d
+        else:
+            count, r = _count(rem + x, q)
+            x = count * q
+        rem = r
+    return x, xh0, xh1, rem, last
+
+
+#: samples whose draws are taken in one go before their arithmetic (a generator call in a loop
+#: with many live numbers spills them all: the draws in bulk, then the loop without calls)
+DRAW_BLOCK = 256
+
+
+@numba.njit(cache=True, nogil=True)
+def draw_block(rng, normal, out, n):
+    """``n`` numbers of ``rng`` into ``out`` in stream order: standard normals or uniforms."""
+    if normal:
+        for i in range(n):
+            out[i] = rng.standard_normal()
+    else:
+        for i in range(n):
+            out[i] = rng.random()
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, dith):
+    """:func:`triad_kernel`'s loop; inlined with constant flags, one specialised loop per
+    combination (with the flags known the compiler drops the branches and keeps the state in
+    registers: 2.5 times faster than one loop testing them)."""
+    p00, p01, p11 = cov[0], cov[1], cov[2]
+    x00, x01, x10, x11, x20, x21 = xhat[0, 0], xhat[0, 1], xhat[1, 0], xhat[1, 1], xhat[2, 0], xhat[2, 1]
+    r0, r1, r2, l0, l1, l2 = rem[0], rem[1], rem[2], last[0], last[1], last[2]
+    k0 = k1 = ss = 0.0
+    qq = q if quant else 0.0
+    zb = np.zeros(3 * DRAW_BLOCK)
+    ub = np.zeros(3 * DRAW_BLOCK)
+    m = x.shape[0]
+    for jb in range(0, m, DRAW_BLOCK):
+        mb = min(DRAW_BLOCK, m - jb)
+        if draw:
+            draw_block(rng, True, zb, 3 * mb)
+        if dith:
+            draw_block(rngd, False, ub, 3 * mb)
+        for jj in range(mb):
+            j = jb + jj
+            if act:
+                p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, coef)
+            i = 3 * jj
+            x[j, 0], x00, x01, r0, l0 = finish_axis(x[j, 0], zb[i], ub[i], act, ss, k0, k1, coef, x00, x01, qq, dith,
+                                                    r0, l0)
+            x[j, 1], x10, x11, r1, l1 = finish_axis(x[j, 1], zb[i + 1], ub[i + 1], act, ss, k0, k1, coef, x10, x11,
+                                                    qq, dith, r1, l1)
+            x[j, 2], x20, x21, r2, l2 = finish_axis(x[j, 2], zb[i + 2], ub[i + 2], act, ss, k0, k1, coef, x20, x21,
+                                                    qq, dith, r2, l2)
+    cov[0], cov[1], cov[2] = p00, p01, p11
+    xhat[0, 0], xhat[0, 1], xhat[1, 0], xhat[1, 1], xhat[2, 0], xhat[2, 1] = x00, x01, x10, x11, x20, x21
+    rem[0], rem[1], rem[2], last[0], last[1], last[2] = r0, r1, r2, l0, l1, l2
+
+
+@numba.njit(cache=True, nogil=True)
+def triad_kernel(x, rng, coef, cov, xhat, q, dith, rem, last, rngd):
+    """The stochastic part of one sensor triad and its quantiser, in place on the deterministic
+    increments ``x`` ``(m, 3)``. ``coef`` from :meth:`TriadProcess.innovations`: with the
+    processes active each sample adds the innovations form's output (module docstring; ``cov``
+    (P00, P01, P11) and ``xhat`` ``(3, 2)`` carried), else ``rng``'s white noise times
+    ``coef[0]`` (numpy's draws, three a sample in axis order; 0: none drawn). Then, ``q > 0``,
+    the counter (``dith`` False) or the dithered counter (dither angles ``q * rngd.random()``,
+    three a sample), remainder ``rem`` and last dither angle ``last`` carried."""
+    act = coef[1] > 0.0
+    white = coef[0] > 0.0
+    if q > 0.0:
+        if dith:
+            if act:
+                _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, True)
+            else:
+                _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, True, True)
+        elif act:
+            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, False)
+        else:
+            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, True, False)
+    elif act:
+        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, False, False)
+    else:
+        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, False, False)

@@ -12,13 +12,15 @@ lag state is integrated exactly in stops and to O(dt^2/T_th) in turns. The therm
 state starts settled in the start attitude (``tau(0) = u_g,s(0)``).
 
 White noise comes from a ``numpy.random.Generator`` (one stream per run), so the same
-seed gives bit-identical data; the hot loop is compiled with numba and runs in
-chunks so a long run shows progress and keeps memory bounded. With the realistic
-instrument's processes, quantisers, encoders or time stamps the chunks are steps of a
-two-thread pipeline (:data:`PIPELINE_STEP`): the main thread computes the ideal increments of
-a step while the second adds the previous step's noise, processes (innovations form,
-:mod:`rins_cal.processes`) and quantisers and draws its encoder readings; every stream is
-drawn in order by one thread, so the data do not depend on the thread count or the chunk.
+seed gives bit-identical data; the hot loops are compiled with numba and run in
+steps so a long run shows progress. The closed form runs as two lanes that share nothing
+(:func:`_gyro_lane`: ideal angle increments, attitude, the gyro's noise, processes
+(innovations form, :mod:`rins_cal.processes`) and quantiser; :func:`_accel_lane`: ideal
+velocity increments, labels, the accelerometer's, then the encoder and the time stamps), one
+per thread, side by side (:data:`LANE_STEP`); the quadrature path (:mod:`rins_cal.kinematics`)
+computes a step's ideal increments while a second thread finishes the step before. Every
+stream is drawn in order by one thread, so the data do not depend on the thread count or
+the chunk.
 """
 from __future__ import annotations
 
@@ -36,13 +38,13 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import ProcessState, TriadProcess, triads_kernel
+from .processes import ProcessState, TriadProcess, triad_kernel
 from .thermal_paper import PaperThermal
 from .config import InputError
 from .kinematics import QuadraturePath, errors_kernel
 from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
-from .timing import Timing, TimingState
+from .timing import Timing, TimingState, _stamps
 from .turntable import Turntable, TurntableBase, encoder_kernel
 from .imudata import ImuData  # noqa: F401  (defined apart: reading a dataset needs no simulator)
 
@@ -61,49 +63,61 @@ STREAMS = {
     "dropped_samples": NOISE_STREAM + 10,
     "gyro_dither": NOISE_STREAM + 11, "accel_dither": NOISE_STREAM + 12,
 }
-#: the samples of one step of the pipeline when a triad has processes or a quantiser, or the
-#: log has encoders or time stamps: the main thread computes the ideal increments of step
-#: c + 1 while the second finishes step c (noise, processes, quantiser, encoder, stamps)
-PIPELINE_STEP = 1 << 15
+#: the samples of one step of a lane of the closed-form path (the progress is reported step by
+#: step)
+LANE_STEP = 1 << 15
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _interval(seg, ta, t0s, nseg):
+    """The segment time ``ta`` lies in, searched on from segment ``seg``."""
+    while seg + 1 < nseg and t0s[seg + 1] <= ta:
+        seg += 1
+    return seg
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _turn_terms(seg, t, t_hi, t0s, rate):
+    """(Int cos(theta) dt, Int sin(theta) dt) over [t, t_hi] inside turning segment ``seg``."""
+    tha = rate * (t - t0s[seg])
+    thb = rate * (t_hi - t0s[seg])
+    mid = 0.5 * (tha + thb)
+    sh = math.sin(0.5 * (thb - tha))
+    return 2.0 * math.cos(mid) * sh / rate, 2.0 * math.sin(mid) * sh / rate
 
 
 @numba.njit(cache=True, nogil=True)
-def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_b, gth, tau_state,
-                decay, tau_c, am, ba, rng_g, sg, rng_a, sa, dth_out, dv_out, q_out, lab_out, turn_out,
-                seg_labels, seg_turn, axes, seg_state):
-    """Fill samples k0 .. k0+n-1.
+def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
+               decay, tau_c, rng, sg, dth_out, q_out, seg_state):
+    """The gyro lane's ideal part, samples k0 .. k0+m-1: angle increments (closed form of the
+    segment coefficients ``coef``, see :func:`_segment_coefficients`, rows 0 (Earth rate),
+    2 (field), 3 (gravity direction) and the gimbal rate ``gim``) with the deterministic errors
+    and the thermal lag (state ``tau_state`` carried), plus the white noise ``sg`` times
+    ``rng``'s draws (none drawn for 0; a triad with processes or a quantiser has its noise from
+    :func:`rins_cal.processes.triad_kernel`); and the true attitude at the end of each interval.
+    The thermal lag is exact for constant u over an interval: Int tau dt = u dt + (tau0 - u) T (1 - e).
 
-    ``coef[seg, v]`` holds three vectors (constant, cos, sin parts) such that, in segment
-    ``seg`` at turn angle theta, ``mat_sb(t) @ vec_b[v] = c0 + c1 cos(theta) + c2 sin(theta)``
-    for the base-frame vectors v = (w_ie, f, B, unit gravity); ``gim[seg]`` is the gimbal
-    rate seen in s. The white noise is ``sg`` and ``sa`` times standard normal draws of the
-    generators ``rng_g``, ``rng_a`` (numba's draws are numpy's, bit for bit: three a sample in
-    axis order, the same numbers ``rng.standard_normal((m, 3))`` gives; a density of 0 draws
-    nothing and adds 0).
-
-    A sample wholly inside a stop takes a fast path: everything but the thermal lag and
-    the noise is constant through the stop, so the constant part of each sum is formed
-    once per stop, with the same operations in the same order as the general path (the
-    output is bit-identical to it).
-    """
+    A sample wholly inside a stop takes a fast path: everything but the thermal lag and the
+    noise is constant through the stop, so the constant part of each sum is formed once per
+    stop, with the same operations in the same order as the general path (bit-identical)."""
     nseg = t0s.shape[0]
     seg = seg_state[0]
     integ = np.zeros((4, 3))
     tmp = np.zeros(3)
     pre_th = np.zeros(3)
-    pre_dv = np.zeros(3)
     u_stop = np.zeros(3)
     i3 = np.zeros(3)
     q_stop = np.zeros(4)
+    xv = np.zeros(3)
+    qv = np.zeros(4)
     cached = -1
-    for j in range(n):
+    g0, g1, g2 = tau_state[0], tau_state[1], tau_state[2]
+    for j in range(m):
         k = k0 + j
         ta = k * dt
         tb = (k + 1) * dt
         seg_before = seg
-        while seg + 1 < nseg and t0s[seg + 1] <= ta:
-            seg += 1
-        seg_start = seg          # the segment the interval starts in
+        seg = _interval(seg, ta, t0s, nseg)
         if rates[seg] == 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
             if cached != seg:
                 cached = seg
@@ -116,13 +130,9 @@ def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_
                 b0 = dt * coef[seg, 2, 0, 0]
                 b1 = dt * coef[seg, 2, 0, 1]
                 b2 = dt * coef[seg, 2, 0, 2]
-                f0 = dt * coef[seg, 1, 0, 0]
-                f1 = dt * coef[seg, 1, 0, 1]
-                f2 = dt * coef[seg, 1, 0, 2]
                 for c in range(3):
                     pre_th[c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
                                  + sm_b[c, 0] * b0 + sm_b[c, 1] * b1 + sm_b[c, 2] * b2)
-                    pre_dv[c] = am[c, 0] * f0 + am[c, 1] * f1 + am[c, 2] * f2 + ba[c] * dt
                 p0 = q_seg[seg, 0]
                 p1 = q_seg[seg, 1]
                 p2 = q_seg[seg, 2]
@@ -132,117 +142,205 @@ def _sim_kernel(k0, n, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, gm, bg, sm_
                 q_stop[2] = q_nb[0] * p2 - q_nb[1] * p3 + q_nb[2] * p0 + q_nb[3] * p1
                 q_stop[3] = q_nb[0] * p3 + q_nb[1] * p2 - q_nb[2] * p1 + q_nb[3] * p0
             if tau_c > 0.0:
-                for c in range(3):
-                    u = u_stop[c]
-                    tau0 = tau_state[c]
-                    tmp[c] = u * dt + (tau0 - u) * (1.0 - decay) * tau_c
-                    tau_state[c] = u + (tau0 - u) * decay
+                u = u_stop[0]
+                tmp[0] = u * dt + (g0 - u) * (1.0 - decay) * tau_c
+                g0 = u + (g0 - u) * decay
+                u = u_stop[1]
+                tmp[1] = u * dt + (g1 - u) * (1.0 - decay) * tau_c
+                g1 = u + (g1 - u) * decay
+                u = u_stop[2]
+                tmp[2] = u * dt + (g2 - u) * (1.0 - decay) * tau_c
+                g2 = u + (g2 - u) * decay
             else:
                 for c in range(3):
                     tmp[c] = i3[c]
             for c in range(3):
-                ng = rng_g.standard_normal() * sg if sg > 0.0 else 0.0
-                na = rng_a.standard_normal() * sa if sa > 0.0 else 0.0
-                dth_out[j, c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
-                dv_out[j, c] = pre_dv[c] + na
-            q_out[j, 0] = q_stop[0]
-            q_out[j, 1] = q_stop[1]
-            q_out[j, 2] = q_stop[2]
-            q_out[j, 3] = q_stop[3]
-            lab_out[j] = seg_labels[seg]
-            turn_out[j] = seg_turn[seg]
-            continue
-        seg = seg_before
-        for r in range(4):
-            for c in range(3):
-                integ[r, c] = 0.0
-        gim0 = 0.0
-        gim1 = 0.0
-        gim2 = 0.0
-        t = ta
-        while True:
-            while seg + 1 < nseg and t0s[seg + 1] <= t:
-                seg += 1
-            s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
-            if tb <= s_end:
-                t_hi = tb
-                # a whole interval inside one segment lasts dt exactly (tb - ta loses digits late in a run)
-                h = dt if t == ta else tb - t
+                ng = rng.standard_normal() * sg if sg > 0.0 else 0.0
+                xv[c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
+            for c in range(4):
+                qv[c] = q_stop[c]
+        else:
+            seg = seg_before
+            for r in range(4):
+                for c in range(3):
+                    integ[r, c] = 0.0
+            gim0 = 0.0
+            gim1 = 0.0
+            gim2 = 0.0
+            t = ta
+            while True:
+                while seg + 1 < nseg and t0s[seg + 1] <= t:
+                    seg += 1
+                s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
+                if tb <= s_end:
+                    t_hi = tb
+                    # a whole interval inside one segment lasts dt exactly (tb - ta loses digits late in a run)
+                    h = dt if t == ta else tb - t
+                else:
+                    t_hi = s_end
+                    h = t_hi - t
+                r_ = rates[seg]
+                if r_ == 0.0:
+                    for v in (0, 2, 3):
+                        for c in range(3):
+                            integ[v, c] += h * coef[seg, v, 0, c]
+                else:
+                    ic, is_ = _turn_terms(seg, t, t_hi, t0s, r_)
+                    for v in (0, 2, 3):
+                        for c in range(3):
+                            integ[v, c] += h * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
+                    gim0 += h * gim[seg, 0]
+                    gim1 += h * gim[seg, 1]
+                    gim2 += h * gim[seg, 2]
+                if t_hi >= tb or seg + 1 >= nseg:
+                    break
+                t = t_hi
+            w0 = integ[0, 0] + gim0
+            w1 = integ[0, 1] + gim1
+            w2 = integ[0, 2] + gim2
+            # thermal lag tau' = (u - tau)/T, u the mean gravity direction over the interval
+            if tau_c > 0.0:
+                u = integ[3, 0] / dt
+                tmp[0] = u * dt + (g0 - u) * (1.0 - decay) * tau_c
+                g0 = u + (g0 - u) * decay
+                u = integ[3, 1] / dt
+                tmp[1] = u * dt + (g1 - u) * (1.0 - decay) * tau_c
+                g1 = u + (g1 - u) * decay
+                u = integ[3, 2] / dt
+                tmp[2] = u * dt + (g2 - u) * (1.0 - decay) * tau_c
+                g2 = u + (g2 - u) * decay
             else:
-                t_hi = s_end
-                h = t_hi - t
+                for c in range(3):
+                    tmp[c] = integ[3, c]
+            for c in range(3):
+                xv[c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
+                         + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
+                         + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
+                         + (rng.standard_normal() * sg if sg > 0.0 else 0.0))
+            # attitude at the end of the interval: q_ns = q_nb * q(a, theta) * q_bs0
+            qb0 = q_seg[seg, 0]
+            qb1 = q_seg[seg, 1]
+            qb2 = q_seg[seg, 2]
+            qb3 = q_seg[seg, 3]
             r_ = rates[seg]
-            if r_ == 0.0:
-                for v in range(4):
-                    for c in range(3):
-                        integ[v, c] += h * coef[seg, v, 0, c]
+            if r_ != 0.0:
+                half = 0.5 * r_ * (tb - t0s[seg])
+                ch = math.cos(half)
+                shh = math.sin(half)
+                qa1 = axes[seg, 0] * shh
+                qa2 = axes[seg, 1] * shh
+                qa3 = axes[seg, 2] * shh
+                p0 = ch * qb0 - qa1 * qb1 - qa2 * qb2 - qa3 * qb3
+                p1 = ch * qb1 + qa1 * qb0 + qa2 * qb3 - qa3 * qb2
+                p2 = ch * qb2 - qa1 * qb3 + qa2 * qb0 + qa3 * qb1
+                p3 = ch * qb3 + qa1 * qb2 - qa2 * qb1 + qa3 * qb0
             else:
-                tha = r_ * (t - t0s[seg])
-                thb = r_ * (t_hi - t0s[seg])
-                mid = 0.5 * (tha + thb)
-                sh = math.sin(0.5 * (thb - tha))
-                ic = 2.0 * math.cos(mid) * sh / r_     # Int cos(theta) dt
-                is_ = 2.0 * math.sin(mid) * sh / r_    # Int sin(theta) dt
-                for v in range(4):
-                    for c in range(3):
-                        integ[v, c] += h * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
-                gim0 += h * gim[seg, 0]
-                gim1 += h * gim[seg, 1]
-                gim2 += h * gim[seg, 2]
-            if t_hi >= tb or seg + 1 >= nseg:
-                break
-            t = t_hi
-        w0 = integ[0, 0] + gim0
-        w1 = integ[0, 1] + gim1
-        w2 = integ[0, 2] + gim2
-        # thermal lag tau' = (u - tau)/T, u the mean gravity direction over the interval:
-        # exact for constant u, Int tau dt = u dt + (tau0 - u) T (1 - e)
-        if tau_c > 0.0:
-            for c in range(3):
-                u = integ[3, c] / dt
-                tau0 = tau_state[c]
-                tmp[c] = u * dt + (tau0 - u) * (1.0 - decay) * tau_c
-                tau_state[c] = u + (tau0 - u) * decay
-        else:
-            for c in range(3):
-                tmp[c] = integ[3, c]
+                p0 = qb0
+                p1 = qb1
+                p2 = qb2
+                p3 = qb3
+            qv[0] = q_nb[0] * p0 - q_nb[1] * p1 - q_nb[2] * p2 - q_nb[3] * p3
+            qv[1] = q_nb[0] * p1 + q_nb[1] * p0 + q_nb[2] * p3 - q_nb[3] * p2
+            qv[2] = q_nb[0] * p2 - q_nb[1] * p3 + q_nb[2] * p0 + q_nb[3] * p1
+            qv[3] = q_nb[0] * p3 + q_nb[1] * p2 - q_nb[2] * p1 + q_nb[3] * p0
         for c in range(3):
-            dth_out[j, c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
-                             + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
-                             + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                             + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-            dv_out[j, c] = (am[c, 0] * integ[1, 0] + am[c, 1] * integ[1, 1] + am[c, 2] * integ[1, 2]
-                            + ba[c] * dt + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
-        # attitude at the end of the interval: q_ns = q_nb * q(a, theta) * q_bs0
-        qb0 = q_seg[seg, 0]
-        qb1 = q_seg[seg, 1]
-        qb2 = q_seg[seg, 2]
-        qb3 = q_seg[seg, 3]
-        r_ = rates[seg]
-        if r_ != 0.0:
-            half = 0.5 * r_ * (tb - t0s[seg])
-            ch = math.cos(half)
-            shh = math.sin(half)
-            qa1 = axes[seg, 0] * shh
-            qa2 = axes[seg, 1] * shh
-            qa3 = axes[seg, 2] * shh
-            p0 = ch * qb0 - qa1 * qb1 - qa2 * qb2 - qa3 * qb3
-            p1 = ch * qb1 + qa1 * qb0 + qa2 * qb3 - qa3 * qb2
-            p2 = ch * qb2 - qa1 * qb3 + qa2 * qb0 + qa3 * qb1
-            p3 = ch * qb3 + qa1 * qb2 - qa2 * qb1 + qa3 * qb0
-        else:
-            p0 = qb0
-            p1 = qb1
-            p2 = qb2
-            p3 = qb3
-        q_out[j, 0] = q_nb[0] * p0 - q_nb[1] * p1 - q_nb[2] * p2 - q_nb[3] * p3
-        q_out[j, 1] = q_nb[0] * p1 + q_nb[1] * p0 + q_nb[2] * p3 - q_nb[3] * p2
-        q_out[j, 2] = q_nb[0] * p2 - q_nb[1] * p3 + q_nb[2] * p0 + q_nb[3] * p1
-        q_out[j, 3] = q_nb[0] * p3 + q_nb[1] * p2 - q_nb[2] * p1 + q_nb[3] * p0
-        # an interval that spans a segment boundary belongs to no stop
-        lab_out[j] = seg_labels[seg] if seg == seg_start else -1
-        turn_out[j] = seg_turn[seg]
+            dth_out[j, c] = xv[c]
+        for c in range(4):
+            q_out[j, c] = qv[c]
     seg_state[0] = seg
+    tau_state[0], tau_state[1], tau_state[2] = g0, g1, g2
+
+
+@numba.njit(cache=True, nogil=True)
+def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, seg_labels, seg_turn, dv_out, lab_out,
+                turn_out, seg_state):
+    """The accelerometer lane's ideal part, beside :func:`_gyro_lane`: velocity increments
+    (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
+    ``sa``; and each interval's stop label and turn number."""
+    nseg = t0s.shape[0]
+    seg = seg_state[0]
+    pre_dv = np.zeros(3)
+    xv = np.zeros(3)
+    cached = -1
+    for j in range(m):
+        k = k0 + j
+        ta = k * dt
+        tb = (k + 1) * dt
+        seg_before = seg
+        seg = _interval(seg, ta, t0s, nseg)
+        seg_start = seg          # the segment the interval starts in
+        if rates[seg] == 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
+            if cached != seg:
+                cached = seg
+                f0 = dt * coef[seg, 1, 0, 0]
+                f1 = dt * coef[seg, 1, 0, 1]
+                f2 = dt * coef[seg, 1, 0, 2]
+                for c in range(3):
+                    pre_dv[c] = am[c, 0] * f0 + am[c, 1] * f1 + am[c, 2] * f2 + ba[c] * dt
+            for c in range(3):
+                na = rng.standard_normal() * sa if sa > 0.0 else 0.0
+                xv[c] = pre_dv[c] + na
+            lab = seg_labels[seg]
+            trn = seg_turn[seg]
+        else:
+            seg = seg_before
+            i0 = 0.0
+            i1 = 0.0
+            i2 = 0.0
+            t = ta
+            while True:
+                while seg + 1 < nseg and t0s[seg + 1] <= t:
+                    seg += 1
+                s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
+                if tb <= s_end:
+                    t_hi = tb
+                    h = dt if t == ta else tb - t
+                else:
+                    t_hi = s_end
+                    h = t_hi - t
+                r_ = rates[seg]
+                if r_ == 0.0:
+                    i0 += h * coef[seg, 1, 0, 0]
+                    i1 += h * coef[seg, 1, 0, 1]
+                    i2 += h * coef[seg, 1, 0, 2]
+                else:
+                    ic, is_ = _turn_terms(seg, t, t_hi, t0s, r_)
+                    i0 += h * coef[seg, 1, 0, 0] + ic * coef[seg, 1, 1, 0] + is_ * coef[seg, 1, 2, 0]
+                    i1 += h * coef[seg, 1, 0, 1] + ic * coef[seg, 1, 1, 1] + is_ * coef[seg, 1, 2, 1]
+                    i2 += h * coef[seg, 1, 0, 2] + ic * coef[seg, 1, 1, 2] + is_ * coef[seg, 1, 2, 2]
+                if t_hi >= tb or seg + 1 >= nseg:
+                    break
+                t = t_hi
+            for c in range(3):
+                xv[c] = (am[c, 0] * i0 + am[c, 1] * i1 + am[c, 2] * i2
+                         + ba[c] * dt + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
+            # an interval that spans a segment boundary belongs to no stop
+            lab = seg_labels[seg] if seg == seg_start else -1
+            trn = seg_turn[seg]
+        for c in range(3):
+            dv_out[j, c] = xv[c]
+        lab_out[j] = lab
+        turn_out[j] = trn
+    seg_state[0] = seg
+
+
+def _close_gaps(arrays, o0: int, k0: int, m: int, drops: np.ndarray) -> None:
+    """Drop the lost samples' rows of one step: samples k0 .. k0+m-1 sit in rows o0 .. o0+m-1
+    of each array; the kept ones move down over the lost ones (``drops``, sorted sample
+    numbers), run by run, so rows o0 .. o0+m-1-(losses in the step) end up the kept samples."""
+    lo, hi = np.searchsorted(drops, [k0, k0 + m])
+    if lo == hi:
+        return
+    dst = o0 + int(drops[lo]) - k0
+    src = dst + 1
+    for i in range(lo + 1, hi + 1):
+        end = o0 + (int(drops[i]) - k0 if i < hi else m)
+        run = end - src
+        if run > 0:
+            for a in arrays:
+                a[dst:dst + run] = a[src:src + run]
+        dst += run
+        src = end + 1
 
 
 def _segment_coefficients(timeline: Timeline, vecs_b: np.ndarray):
@@ -269,7 +367,7 @@ def _segment_coefficients(timeline: Timeline, vecs_b: np.ndarray):
 
 @dataclass
 class _Triad:
-    """One sensor triad's stochastic part for :func:`rins_cal.processes.triads_kernel`."""
+    """One sensor triad's stochastic part (:mod:`rins_cal.processes`)."""
 
     proc: TriadProcess
     state: ProcessState
@@ -282,20 +380,27 @@ class _Triad:
 
     @property
     def finishes(self) -> bool:
-        """Whether triads_kernel finishes this triad (processes or a quantiser)."""
+        """Whether rins_cal.processes finishes this triad (processes or a quantiser)."""
         return self.proc.active or self.proc.quantum > 0
 
     @property
-    def args(self) -> tuple:
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`rins_cal.processes.triad_kernel` after the increments."""
         st = self.state
-        return (self.finishes, self.rng, self.coef, st.cov, st.xhat, self.proc.quantum, self.dithered,
-                st.remainder, st.dither, self.rng_dither)
+        return (self.rng, self.coef, st.cov, st.xhat, self.proc.quantum, self.dithered, st.remainder, st.dither,
+                self.rng_dither)
+
+    @property
+    def lane_args(self) -> tuple:
+        """The same for the lanes (:func:`_gyro_lane`, :func:`_accel_lane`), after the white noise."""
+        return self.kernel_args[1:]
 
 
 def _finish(gyro: _Triad, accel: _Triad, dth, dv):
-    """The noise, processes and quantisers of the triads that have them, in one compiled loop
-    (the two triads' recursions overlap in the processor)."""
-    triads_kernel(dth, dv, *gyro.args, *accel.args)
+    """The noise, processes and quantisers of the triads that have them."""
+    for tr, x in ((gyro, dth), (accel, dv)):
+        if tr.finishes:
+            triad_kernel(x, *tr.kernel_args)
 
 
 @functools.lru_cache(maxsize=8)
@@ -472,11 +577,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     seg_state = np.zeros(1, dtype=np.int64)
     seg_labels = timeline.label.astype(np.int8)
     seg_turn = timeline.turn.astype(np.int16)
-    dth = np.empty((n, 3))
-    dvo = np.empty((n, 3))
-    q = np.empty((n, 4))
-    lab = np.empty(n, dtype=np.int8)
-    turn = np.empty(n, dtype=np.int16)
     # one stream per sensor triad, so the realisation does not depend on the chunk size
     rng_g = run_rng(scenario.seed, run, NOISE_STREAM)
     rng_a = run_rng(scenario.seed, run, NOISE_STREAM + 1)
@@ -499,94 +599,162 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         triads.append(_Triad(proc, st, proc.innovations(white), rng_w, quantiser == "dithered",
                              run_rng(scenario.seed, run, STREAMS[f"{name}_dither"]), st.gm.copy(),
                              st.remainder.copy()))
-    # a triad with processes or a quantiser is finished by triads_kernel (its white noise too);
-    # the main kernels then draw none for it
+    # a triad with processes or a quantiser is finished by rins_cal.processes (its white noise
+    # too); the ideal kernels then draw none for it
     if triads[0].finishes:
         sg = 0.0
     if triads[1].finishes:
         sa = 0.0
     n_threads = default_threads() if threads is None else int(threads)
-    # the general path works in smaller chunks
-    if general:
-        chunk = min(chunk, 1 << 16)
-        integ = np.empty((chunk, 4, 3))
-        qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
-                               chunk, n_threads)
     encoder = None
     if turntable is not None and turntable.encoder:
-        encoder = np.empty((n, 2))
         enc_tabs = _phase_tables(timeline)
         rng_enc = run_rng(scenario.seed, run, STREAMS["encoder_noise"])
         enc_state = np.zeros(1, dtype=np.int64)
-        enc_off = np.asarray(turntable.encoder_offset, dtype=float)
+        enc_args = (dt, timeline.t0, timeline.gimbal0, timeline.gimbal_axis, timeline.gimbal_sign, *enc_tabs,
+                    timeline.rate, np.asarray(turntable.encoder_offset, dtype=float), turntable.encoder_noise,
+                    rng_enc, 2 * math.pi / max(turntable.encoder_counts, 1) if turntable.encoder_counts else 0.0,
+                    turntable.encoder_counts)
     tstate = None
     if timing is not None and timing.active:
         tstate = TimingState(timing, dt, run_rng(scenario.seed, run, STREAMS["time_stamp_jitter"]),
                              run_rng(scenario.seed, run, STREAMS["dropped_samples"]))
-        t_stamp = np.empty(n)
-        keep = np.ones(n, dtype=bool)
-    # the side work (noise, processes, quantisers, encoder, time stamps) draws from its own
-    # streams, each in order by one thread, so running it on a second thread beside the main
-    # kernel cannot change a number: threads=1 gives the same data
-    finish = any(tr.finishes for tr in triads)
-    busy = bool(finish) or encoder is not None or tstate is not None
-    pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
-    if busy and not general:
-        chunk = min(chunk, PIPELINE_STEP)
-    pending = []
-    compactor = None
-    if tstate is not None and timing.drop_rate > 0:
-        compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
-    axes = np.ascontiguousarray(timeline.axis_b)
     # the paper's thermal reading (rins_cal.thermal_paper): a per-sample term added outside the kernel
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \
         if getattr(errors, "thermal_reading", "lag") == "paper" else None
     g_th = np.zeros((3, 3)) if paper is not None else errors.thermal
-    for k0 in range(0, n, chunk):
-        m = min(chunk, n - k0)
-        sl = slice(k0, k0 + m)
-        # the encoder and the time stamps: on the second thread, beside the main kernel (all
-        # kernels release the GIL)
-        side = []
-        if encoder is not None:
-            side.append(pool.submit(
-                encoder_kernel, k0, dt, timeline.t0, timeline.gimbal0, timeline.gimbal_axis, timeline.gimbal_sign,
-                enc_tabs[0], enc_tabs[1], enc_tabs[2], enc_tabs[3], enc_tabs[4], enc_tabs[5], enc_tabs[6],
-                timeline.rate, enc_off, turntable.encoder_noise, rng_enc,
-                2 * math.pi / max(turntable.encoder_counts, 1) if turntable.encoder_counts else 0.0,
-                turntable.encoder_counts, encoder[sl], enc_state))
+    if general:
+        # ---- the quadrature path: ideal increments and errors on the main thread, a step ahead of
+        # the side work (noise, processes, quantisers, encoder, time stamps, lost rows)
+        dth = np.empty((n, 3))
+        dvo = np.empty((n, 3))
+        q = np.empty((n, 4))
+        lab = np.empty(n, dtype=np.int8)
+        turn = np.empty(n, dtype=np.int16)
+        chunk = min(chunk, 1 << 16)
+        integ = np.empty((chunk, 4, 3))
+        qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
+                               chunk, n_threads)
+        if turntable is not None and turntable.encoder:
+            encoder = np.empty((n, 2))
         if tstate is not None:
-            side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
-        if general:
+            t_stamp = np.empty(n)
+            keep = np.ones(n, dtype=bool)
+        # the side work draws from its own streams, each in order by one thread, so running it on a
+        # second thread beside the main kernel cannot change a number: threads=1 gives the same data
+        finish = any(tr.finishes for tr in triads)
+        busy = bool(finish) or encoder is not None or tstate is not None
+        pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
+        pending = []
+        compactor = None
+        if tstate is not None and timing.drop_rate > 0:
+            compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
+        for k0 in range(0, n, chunk):
+            m = min(chunk, n - k0)
+            sl = slice(k0, k0 + m)
+            side = []
+            if encoder is not None:
+                side.append(pool.submit(encoder_kernel, k0, *enc_args, encoder[sl], enc_state))
+            if tstate is not None:
+                side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
             qpath.ideal(k0, m, integ[:m], q[sl], lab[sl], turn[sl])
             errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
                           am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
-        else:
-            _sim_kernel(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb,
-                        gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
-                        am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl],
-                        q[sl], lab[sl], turn[sl], seg_labels, seg_turn, axes, seg_state)
-        if paper is not None:
-            dth[sl] += paper.increments(q[sl])
-        # this step's noise, processes and quantisers on the second thread, then its lost rows,
-        # while the main thread goes on to the next step's ideal increments (the ideal
-        # increments are the heavier half)
-        if finish:
-            side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
-        if compactor is not None:
-            side.append(pool.submit(compactor.run, k0, m))
+            if paper is not None:
+                dth[sl] += paper.increments(q[sl])
+            if finish:
+                side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
+            if compactor is not None:
+                side.append(pool.submit(compactor.run, k0, m))
+            for f in pending:
+                f.result()
+            if progress is not None and k0 > 0:
+                progress(k0, n)
+            pending = side
         for f in pending:
             f.result()
-        if progress is not None and k0 > 0:
-            progress(k0, n)
-        pending = side
-    for f in pending:
-        f.result()
+        pool.shutdown()
+        qpath.close()
+        if tstate is not None and tstate.n_dropped:
+            kept = compactor.dst
+            dth, dvo, q, lab, turn, t_stamp = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))
+            if encoder is not None:
+                encoder = encoder[:kept]
+    else:
+        # ---- the closed form: two lanes that share nothing, so they run side by side without
+        # waiting for each other: the gyro lane (ideal angle increments, attitude, the gyro's
+        # noise, processes, quantiser) on the main thread, the accelerometer lane (ideal velocity
+        # increments, labels, the accelerometer's noise, processes, quantiser, the encoder, the
+        # time stamps) on the second. Each stream is drawn in order by one lane, the lost samples
+        # are drawn up front (their own stream), so the data do not depend on the threads
+        drops = np.zeros(0, dtype=np.int64)
+        if tstate is not None and timing.drop_rate > 0:
+            drops = tstate.losses(n)
+        n_out = n - len(drops)
+        lost = n_out < n
+        # each lane writes a step's samples k0 .. k0+m-1 from row o0 = k0 - (losses before k0) and
+        # closes the step's gaps; the rows beyond are the next steps' (one lane writes each array)
+        dth = np.empty((n, 3))
+        dvo = np.empty((n, 3))
+        q = np.empty((n, 4))
+        lab = np.empty(n, dtype=np.int8)
+        turn = np.empty(n, dtype=np.int16)
+        encoder = np.empty((n, 2)) if turntable is not None and turntable.encoder else None
+        t_stamp = np.empty(n) if tstate is not None else None
+        step = min(chunk, LANE_STEP)
+        if paper is not None and not (any(tr.finishes for tr in triads) or encoder is not None or tstate is not None):
+            step = chunk        # its cumulative sums as before (the same numbers to the last bit)
+        axes = np.ascontiguousarray(timeline.axis_b)
+        tg, ta_ = triads
+        seg_a = np.zeros(1, dtype=np.int64)
+
+        def gyro_lane(k0, m):
+            o0 = k0 - int(np.searchsorted(drops, k0))
+            sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
+            _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
+                       gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, sd, sq,
+                       seg_state)
+            if paper is not None:
+                sd += paper.increments(sq)
+            if tg.finishes:
+                triad_kernel(sd, *tg.kernel_args)
+            _close_gaps((dth, q), o0, k0, m, drops)
+
+        def accel_lane(k0, m):
+            o0 = k0 - int(np.searchsorted(drops, k0))
+            rows = slice(o0, o0 + m)
+            _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, am, errors.accel_bias,
+                        rng_a, sa, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows], seg_a)
+            if ta_.finishes:
+                triad_kernel(dvo[rows], *ta_.kernel_args)
+            if encoder is not None:
+                encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
+            if t_stamp is not None:
+                _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[rows])
+            _close_gaps([a for a in (dvo, lab, turn, encoder, t_stamp) if a is not None], o0, k0, m, drops)
+
+        def accel_all():
+            for k0 in range(0, n, step):
+                accel_lane(k0, min(step, n - k0))
+
+        pool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
+        side = pool.submit(accel_all) if pool is not None else None
+        for k0 in range(0, n, step):
+            m = min(step, n - k0)
+            gyro_lane(k0, m)
+            if side is None:
+                accel_lane(k0, m)
+            if progress is not None and k0 > 0:
+                progress(k0, n)
+        if side is not None:
+            side.result()
+            pool.shutdown()
+        if lost:
+            dth, dvo, q, lab, turn, t_stamp = (a[:n_out] for a in (dth, dvo, q, lab, turn, t_stamp))
+            if encoder is not None:
+                encoder = encoder[:n_out]
     if progress is not None:
         progress(n, n)
-    pool.shutdown()
-    if general:
-        qpath.close()
     meta = {
         "site": {"lat": site.lat, "lon": site.lon, "alt": site.alt},
         "date": scenario.date.isoformat(),
@@ -643,11 +811,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     if tstate is not None:
         meta["timing"] = {**timing.to_dict(), "n_nominal": n, "n_dropped": tstate.n_dropped}
         t_out = t_stamp
-        if tstate.n_dropped:
-            kept = compactor.dst
-            dth, dvo, q, lab, turn, t_out = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))
-            if encoder is not None:
-                encoder = encoder[:kept]
     if encoder is not None:
         meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
     return ImuData(dth, dvo, q, lab, turn, scenario.rate_hz, meta, t_stamp=t_out, encoder=encoder)

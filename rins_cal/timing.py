@@ -68,6 +68,22 @@ class TimingState:
         self.chunk_into(k0, t, keep)
         return t, keep
 
+    def losses(self, n: int) -> np.ndarray:
+        """Every lost sample below ``n`` (sorted sample numbers), drawn up front: the same
+        numbers as :meth:`chunk_into` finds chunk by chunk (one geometric gap per loss, in
+        order; the stream serves nothing else). Counts them in ``n_dropped``."""
+        out = []
+        while self.next_drop < n:
+            gaps = self.rng_drop.geometric(self.timing.drop_rate, size=max(16, int(1.2 * (n - self.next_drop)
+                                                                                 * self.timing.drop_rate)))
+            at = self.next_drop + np.concatenate([[0], np.cumsum(gaps)])
+            out.append(at[:-1])
+            self.next_drop = int(at[-1])
+        drops = np.concatenate(out).astype(np.int64) if out else np.zeros(0, dtype=np.int64)
+        drops = drops[drops < n]
+        self.n_dropped += len(drops)
+        return drops
+
     def chunk_into(self, k0: int, t_out: np.ndarray, keep_out: np.ndarray | None):
         """The same into ``t_out`` ``(m,)`` and ``keep_out`` (``(m,)``, set to False where a
         sample is lost; left alone without losses)."""
