@@ -86,9 +86,68 @@ def _turn_terms(seg, t, t_hi, t0s, rate):
     return 2.0 * math.cos(mid) * sh / rate, 2.0 * math.sin(mid) * sh / rate
 
 
+#: within a turn the turn angle's cosine and sine advance from sample to sample by the
+#: angle-addition recurrence, re-seeded from libm every TURN_RESEED samples (of the run's count)
+TURN_RESEED = 16
+
+
+def _turn_tables(timeline: Timeline, dt: float) -> np.ndarray:
+    """Per segment, for the recurrence of :func:`_turn_phase`: (2 sin(r dt / 2) / r, cos(r dt),
+    sin(r dt), cos(r dt / 2), sin(r dt / 2), K, e) with K the sample nearest the segment's
+    start and e = K dt - t0 exactly rounded (0 for a stop), so that a time k dt - t0 inside
+    the segment is (k - K) dt + e, small numbers that lose no digits late in a run."""
+    from fractions import Fraction
+
+    tt = np.zeros((len(timeline), 7))
+    for i, (t0, r) in enumerate(zip(timeline.t0.tolist(), timeline.rate.tolist())):
+        if r == 0.0:
+            continue
+        d = r * dt
+        big_k = round(t0 / dt)
+        tt[i] = (2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d), math.sin(0.5 * d),
+                 big_k, float(Fraction(big_k) * Fraction(dt) - Fraction(t0)))
+    return tt
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _turn_phase(k, seg, rate, dt, tt, st, ist):
+    """(cos, sin) of the turn angle at the middle of sample k, which lies wholly inside turning
+    segment ``seg``, and of half the angle at its end: seeded from libm at the segment's first
+    such sample and at every TURN_RESEED-th sample of the run, else advanced from sample k - 1
+    by the angle-addition recurrence, kept on the unit circle (state ``st`` = the last four numbers, ``ist`` = (their
+    sample, segment)). The numbers depend only on k, never on the steps or the threads."""
+    if ist[0] == k - 1 and ist[1] == seg and k % TURN_RESEED != 0:
+        cm = st[0] * tt[seg, 1] - st[1] * tt[seg, 2]
+        sm = st[1] * tt[seg, 1] + st[0] * tt[seg, 2]
+        ce = st[2] * tt[seg, 3] - st[3] * tt[seg, 4]
+        se = st[3] * tt[seg, 3] + st[2] * tt[seg, 4]
+        # back onto the unit circle (first order: the pairs drift by ulps a step)
+        f = 1.5 - 0.5 * (cm * cm + sm * sm)
+        cm *= f
+        sm *= f
+        f = 1.5 - 0.5 * (ce * ce + se * se)
+        ce *= f
+        se *= f
+    else:
+        kr = k - tt[seg, 5]
+        mid = rate * ((kr + 0.5) * dt + tt[seg, 6])
+        half = 0.5 * rate * ((kr + 1.0) * dt + tt[seg, 6])
+        cm = math.cos(mid)
+        sm = math.sin(mid)
+        ce = math.cos(half)
+        se = math.sin(half)
+    st[0] = cm
+    st[1] = sm
+    st[2] = ce
+    st[3] = se
+    ist[0] = k
+    ist[1] = seg
+    return cm, sm, ce, se
+
+
 @numba.njit(cache=True, nogil=True)
 def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
-               decay, tau_c, rng, sg, dth_out, q_out, seg_state):
+               decay, tau_c, rng, sg, tt, phase, iphase, dth_out, q_out, seg_state):
     """The gyro lane's ideal part, samples k0 .. k0+m-1: angle increments (closed form of the
     segment coefficients ``coef``, see :func:`_segment_coefficients`, rows 0 (Earth rate),
     2 (field), 3 (gravity direction) and the gimbal rate ``gim``) with the deterministic errors
@@ -99,7 +158,10 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
 
     A sample wholly inside a stop takes a fast path: everything but the thermal lag and the
     noise is constant through the stop, so the constant part of each sum is formed once per
-    stop, with the same operations in the same order as the general path (bit-identical)."""
+    stop, with the same operations in the same order as the general path (bit-identical). A
+    sample wholly inside a turn takes the recurrence of :func:`_turn_phase` (tables ``tt`` of
+    :func:`_turn_tables`, state ``phase``, ``iphase`` carried); a sample across a segment boundary
+    the libm of each piece."""
     nseg = t0s.shape[0]
     seg = seg_state[0]
     integ = np.zeros((4, 3))
@@ -112,13 +174,15 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     qv = np.zeros(4)
     cached = -1
     g0, g1, g2 = tau_state[0], tau_state[1], tau_state[2]
+    ch = shh = gim0 = gim1 = gim2 = 0.0
     for j in range(m):
         k = k0 + j
         ta = k * dt
         tb = (k + 1) * dt
         seg_before = seg
         seg = _interval(seg, ta, t0s, nseg)
-        if rates[seg] == 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
+        stop = rates[seg] == 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg])
+        if stop:
             if cached != seg:
                 cached = seg
                 for c in range(3):
@@ -159,6 +223,18 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 xv[c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
             for c in range(4):
                 qv[c] = q_stop[c]
+        elif rates[seg] != 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
+            # wholly inside a turn (h = dt)
+            r_ = rates[seg]
+            cm, sm, ch, shh = _turn_phase(k, seg, r_, dt, tt, phase, iphase)
+            ic = cm * tt[seg, 0]
+            is_ = sm * tt[seg, 0]
+            for v in (0, 2, 3):
+                for c in range(3):
+                    integ[v, c] = dt * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
+            gim0 = dt * gim[seg, 0]
+            gim1 = dt * gim[seg, 1]
+            gim2 = dt * gim[seg, 2]
         else:
             seg = seg_before
             for r in range(4):
@@ -195,6 +271,11 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 if t_hi >= tb or seg + 1 >= nseg:
                     break
                 t = t_hi
+            if rates[seg] != 0.0:
+                half = 0.5 * rates[seg] * (tb - t0s[seg])
+                ch = math.cos(half)
+                shh = math.sin(half)
+        if not stop:
             w0 = integ[0, 0] + gim0
             w1 = integ[0, 1] + gim1
             w2 = integ[0, 2] + gim2
@@ -222,11 +303,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             qb1 = q_seg[seg, 1]
             qb2 = q_seg[seg, 2]
             qb3 = q_seg[seg, 3]
-            r_ = rates[seg]
-            if r_ != 0.0:
-                half = 0.5 * r_ * (tb - t0s[seg])
-                ch = math.cos(half)
-                shh = math.sin(half)
+            if rates[seg] != 0.0:
                 qa1 = axes[seg, 0] * shh
                 qa2 = axes[seg, 1] * shh
                 qa3 = axes[seg, 2] * shh
@@ -252,8 +329,8 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
 
 
 @numba.njit(cache=True, nogil=True)
-def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, seg_labels, seg_turn, dv_out, lab_out,
-                turn_out, seg_state):
+def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, phase, iphase, seg_labels, seg_turn,
+                dv_out, lab_out, turn_out, seg_state):
     """The accelerometer lane's ideal part, beside :func:`_gyro_lane`: velocity increments
     (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
     ``sa``; and each interval's stop label and turn number."""
@@ -280,6 +357,19 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, seg_labels, 
             for c in range(3):
                 na = rng.standard_normal() * sa if sa > 0.0 else 0.0
                 xv[c] = pre_dv[c] + na
+            lab = seg_labels[seg]
+            trn = seg_turn[seg]
+        elif rates[seg] != 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
+            # wholly inside a turn: the gyro lane's recurrence, the same numbers
+            cm, sm, _, _ = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
+            ic = cm * tt[seg, 0]
+            is_ = sm * tt[seg, 0]
+            i0 = dt * coef[seg, 1, 0, 0] + ic * coef[seg, 1, 1, 0] + is_ * coef[seg, 1, 2, 0]
+            i1 = dt * coef[seg, 1, 0, 1] + ic * coef[seg, 1, 1, 1] + is_ * coef[seg, 1, 2, 1]
+            i2 = dt * coef[seg, 1, 0, 2] + ic * coef[seg, 1, 1, 2] + is_ * coef[seg, 1, 2, 2]
+            for c in range(3):
+                xv[c] = (am[c, 0] * i0 + am[c, 1] * i1 + am[c, 2] * i2
+                         + ba[c] * dt + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         else:
@@ -707,13 +797,16 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         axes = np.ascontiguousarray(timeline.axis_b)
         tg, ta_ = triads
         seg_a = np.zeros(1, dtype=np.int64)
+        tt = _turn_tables(timeline, dt)
+        phase_g, phase_a = np.zeros(4), np.zeros(4)
+        iphase_g, iphase_a = np.full(2, -2, dtype=np.int64), np.full(2, -2, dtype=np.int64)
 
         def gyro_lane(k0, m):
             o0 = k0 - int(np.searchsorted(drops, k0))
             sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
             _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
-                       gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, sd, sq,
-                       seg_state)
+                       gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
+                       phase_g, iphase_g, sd, sq, seg_state)
             if paper is not None:
                 sd += paper.increments(sq)
             if tg.finishes:
@@ -724,7 +817,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             o0 = k0 - int(np.searchsorted(drops, k0))
             rows = slice(o0, o0 + m)
             _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, am, errors.accel_bias,
-                        rng_a, sa, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows], seg_a)
+                        rng_a, sa, tt, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows],
+                        seg_a)
             if ta_.finishes:
                 triad_kernel(dvo[rows], *ta_.kernel_args)
             if encoder is not None:

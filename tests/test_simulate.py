@@ -93,3 +93,39 @@ def test_dataset_into_missing_folder_is_a_clear_error(tmp_path, scenario):
     d = simulate(scenario, duration=10.0)
     with pytest.raises(InputError, match="folder does not exist"):
         write_dataset(tmp_path / "nope" / "d.npz", d)
+
+
+def test_turn_increments_against_extended_precision(scenario):
+    """Inside a turn the closed form's cosine and sine come from the angle-addition recurrence
+    (re-seeded every 16 samples, seeds from times (k - K) dt + e that lose no digits late in a
+    run): against the same closed form in 80-bit arithmetic from the exact sample times the
+    velocity and angle increments agree to a few 1e-16 of their size over the whole 2 h, where
+    libm at the rounded times k dt (the former formula) was off by up to 1e-10 at the end."""
+    from rins_cal.simulate import _scheme_timeline, _segment_coefficients
+
+    field = scenario.field_n()
+    d = simulate(scenario, SensorErrors(), duration=7200.0, field_n=field, threads=1)
+    tl = _scheme_timeline(scenario.scheme, 7200.0, None)
+    dt, site = scenario.dt, scenario.site
+    mat_bn = np.asarray(scenario.mat_nb).T
+    g_n = site.g_n
+    coef, gim = _segment_coefficients(tl, np.stack([mat_bn @ site.w_ie_n, mat_bn @ (-g_n), mat_bn @ field,
+                                                    mat_bn @ (g_n / np.linalg.norm(g_n))]))
+    L = np.longdouble
+    k = np.arange(d.n)
+    seg = np.searchsorted(tl.t0, k * dt, side="right") - 1
+    inside = (tl.rate[seg] != 0) & ((k + 1) * dt <= (tl.t0 + tl.duration)[seg]) & (k * dt >= tl.t0[seg])
+    k, seg = k[inside], seg[inside]
+    r = tl.rate[seg].astype(L)
+    mid = r * ((k.astype(L) + L(0.5)) * L(dt) - tl.t0[seg].astype(L))
+    width = 2 * np.sin(r * L(dt) / 2) / r
+    ic, is_ = (np.cos(mid) * width)[:, None], (np.sin(mid) * width)[:, None]
+    c = coef[seg].astype(L)
+    dv = L(dt) * c[:, 1, 0] + ic * c[:, 1, 1] + is_ * c[:, 1, 2]
+    dth = L(dt) * (c[:, 0, 0] + gim[seg].astype(L)) + ic * c[:, 0, 1] + is_ * c[:, 0, 2]
+    for x, ref in ((d.dv[inside], dv), (d.dtheta[inside], dth)):
+        ref = ref.astype(float)
+        rel = np.abs(x - ref).max(axis=1) / np.linalg.norm(ref, axis=1)
+        assert rel.max() < 2e-15, rel.max()
+    assert np.abs(np.linalg.norm(d.q_ns, axis=1) - 1).max() < 1e-15
+    assert k.max() > 700000                             # the check reaches the end of the run
