@@ -16,8 +16,8 @@ seed gives bit-identical data; the hot loops are compiled with numba and run in
 steps so a long run shows progress. The closed form runs as two lanes that share nothing
 (:func:`_gyro_lane`: ideal angle increments, attitude, the gyro's noise, processes
 (innovations form, :mod:`rins_cal.processes`) and quantiser; :func:`_accel_lane`: ideal
-velocity increments, labels, the accelerometer's, then the encoder and the time stamps), one
-per thread, side by side (:data:`LANE_STEP`); the quadrature path (:mod:`rins_cal.kinematics`)
+velocity increments, labels, the accelerometer's, then the encoder; the time stamps go with
+the gyro lane, which has less to do), one per thread, side by side (:data:`LANE_STEP`); the quadrature path (:mod:`rins_cal.kinematics`)
 computes a step's ideal increments while a second thread finishes the step before. Every
 stream is drawn in order by one thread, so the data do not depend on the thread count or
 the chunk.
@@ -109,6 +109,37 @@ def _turn_tables(timeline: Timeline, dt: float) -> np.ndarray:
     return tt
 
 
+def _turn_linear(coef, gim, tt, dt, gm, bg, sm_b, am, ba, q_seg, q_nb, axes):
+    """Per turning segment, the sample-wise terms of a sample wholly inside it as linear forms in
+    (cos, sin) of the turn angle at the middle of the interval, (cm, sm), and of half the angle
+    at its end, (ce, se): the gyro lane's (angle increment without the thermal term: A0 + cm A1
+    + sm A2; the mean gravity direction u = U0 + cm U1 + sm U2; the attitude ce Q1 + se Q2,
+    Q1 = q_nb q_bs0, Q2 = q_nb (0, a) q_bs0), 26 numbers, and the accelerometer lane's velocity
+    increment F0 + cm F1 + sm F2, 9 numbers."""
+    def quat_mul(a, b):                                  # Hamilton, scalar first, as in the kernels
+        a0, a1, a2, a3 = np.moveaxis(a, -1, 0)
+        b0, b1, b2, b3 = np.moveaxis(b, -1, 0)
+        return np.stack([a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+                         a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0], axis=-1)
+
+    w = tt[:, 0][:, None]                                # 2 sin(r dt / 2) / r: Int cos dt = cm w
+    lin_g = np.zeros((len(coef), 26))
+    lin_g[:, 0:3] = (dt * (coef[:, 0, 0] + gim)) @ gm.T + bg * dt + (dt * coef[:, 2, 0]) @ sm_b.T
+    lin_g[:, 3:6] = w * (coef[:, 0, 1] @ gm.T + coef[:, 2, 1] @ sm_b.T)
+    lin_g[:, 6:9] = w * (coef[:, 0, 2] @ gm.T + coef[:, 2, 2] @ sm_b.T)
+    lin_g[:, 9:12] = coef[:, 3, 0]
+    lin_g[:, 12:15] = (w / dt) * coef[:, 3, 1]
+    lin_g[:, 15:18] = (w / dt) * coef[:, 3, 2]
+    qn = np.broadcast_to(q_nb, q_seg.shape)
+    lin_g[:, 18:22] = quat_mul(qn, q_seg)
+    lin_g[:, 22:26] = quat_mul(qn, quat_mul(np.concatenate([np.zeros((len(axes), 1)), axes], axis=1), q_seg))
+    lin_a = np.zeros((len(coef), 9))
+    lin_a[:, 0:3] = (dt * coef[:, 1, 0]) @ am.T + ba * dt
+    lin_a[:, 3:6] = w * (coef[:, 1, 1] @ am.T)
+    lin_a[:, 6:9] = w * (coef[:, 1, 2] @ am.T)
+    return lin_g, lin_a
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _turn_phase(k, seg, rate, dt, tt, st, ist):
     """(cos, sin) of the turn angle at the middle of sample k, which lies wholly inside turning
@@ -147,7 +178,7 @@ def _turn_phase(k, seg, rate, dt, tt, st, ist):
 
 @numba.njit(cache=True, nogil=True)
 def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
-               decay, tau_c, rng, sg, tt, phase, iphase, dth_out, q_out, seg_state):
+               decay, tau_c, rng, sg, tt, lin, phase, iphase, dth_out, q_out, seg_state):
     """The gyro lane's ideal part, samples k0 .. k0+m-1: angle increments (closed form of the
     segment coefficients ``coef``, see :func:`_segment_coefficients`, rows 0 (Earth rate),
     2 (field), 3 (gravity direction) and the gimbal rate ``gim``) with the deterministic errors
@@ -174,14 +205,16 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     qv = np.zeros(4)
     cached = -1
     g0, g1, g2 = tau_state[0], tau_state[1], tau_state[2]
-    ch = shh = gim0 = gim1 = gim2 = 0.0
+    ch = shh = 0.0
     for j in range(m):
         k = k0 + j
         ta = k * dt
         tb = (k + 1) * dt
         seg_before = seg
         seg = _interval(seg, ta, t0s, nseg)
-        stop = rates[seg] == 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg])
+        whole = seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]
+        stop = rates[seg] == 0.0 and whole
+        inside = rates[seg] != 0.0 and whole
         if stop:
             if cached != seg:
                 cached = seg
@@ -223,18 +256,30 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 xv[c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
             for c in range(4):
                 qv[c] = q_stop[c]
-        elif rates[seg] != 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
-            # wholly inside a turn (h = dt)
-            r_ = rates[seg]
-            cm, sm, ch, shh = _turn_phase(k, seg, r_, dt, tt, phase, iphase)
-            ic = cm * tt[seg, 0]
-            is_ = sm * tt[seg, 0]
-            for v in (0, 2, 3):
+        elif inside:
+            # wholly inside a turn: every term is linear in (cos, sin) of the turn angle at the
+            # middle of the interval (Int cos dt = cos(mid) 2 sin(r dt / 2) / r), the attitude in
+            # those of the half angle at its end; the segment's vectors lin[seg] (_turn_linear)
+            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
+            if tau_c > 0.0:
+                u = lin[seg, 9] + cm * lin[seg, 12] + sm * lin[seg, 15]
+                tmp[0] = u * dt + (g0 - u) * (1.0 - decay) * tau_c
+                g0 = u + (g0 - u) * decay
+                u = lin[seg, 10] + cm * lin[seg, 13] + sm * lin[seg, 16]
+                tmp[1] = u * dt + (g1 - u) * (1.0 - decay) * tau_c
+                g1 = u + (g1 - u) * decay
+                u = lin[seg, 11] + cm * lin[seg, 14] + sm * lin[seg, 17]
+                tmp[2] = u * dt + (g2 - u) * (1.0 - decay) * tau_c
+                g2 = u + (g2 - u) * decay
+            else:
                 for c in range(3):
-                    integ[v, c] = dt * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
-            gim0 = dt * gim[seg, 0]
-            gim1 = dt * gim[seg, 1]
-            gim2 = dt * gim[seg, 2]
+                    tmp[c] = (lin[seg, 9 + c] + cm * lin[seg, 12 + c] + sm * lin[seg, 15 + c]) * dt
+            for c in range(3):
+                xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
+                         + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
+                         + (rng.standard_normal() * sg if sg > 0.0 else 0.0))
+            for c in range(4):
+                qv[c] = ce * lin[seg, 18 + c] + se * lin[seg, 22 + c]
         else:
             seg = seg_before
             for r in range(4):
@@ -275,7 +320,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 half = 0.5 * rates[seg] * (tb - t0s[seg])
                 ch = math.cos(half)
                 shh = math.sin(half)
-        if not stop:
+        if not stop and not inside:
             w0 = integ[0, 0] + gim0
             w1 = integ[0, 1] + gim1
             w2 = integ[0, 2] + gim2
@@ -329,8 +374,8 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
 
 
 @numba.njit(cache=True, nogil=True)
-def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, phase, iphase, seg_labels, seg_turn,
-                dv_out, lab_out, turn_out, seg_state):
+def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
+                seg_turn, dv_out, lab_out, turn_out, seg_state):
     """The accelerometer lane's ideal part, beside :func:`_gyro_lane`: velocity increments
     (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
     ``sa``; and each interval's stop label and turn number."""
@@ -360,16 +405,12 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, phase, i
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         elif rates[seg] != 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
-            # wholly inside a turn: the gyro lane's recurrence, the same numbers
+            # wholly inside a turn: the gyro lane's recurrence, the same numbers; the segment's
+            # vectors lin[seg] (_turn_linear)
             cm, sm, _, _ = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
-            ic = cm * tt[seg, 0]
-            is_ = sm * tt[seg, 0]
-            i0 = dt * coef[seg, 1, 0, 0] + ic * coef[seg, 1, 1, 0] + is_ * coef[seg, 1, 2, 0]
-            i1 = dt * coef[seg, 1, 0, 1] + ic * coef[seg, 1, 1, 1] + is_ * coef[seg, 1, 2, 1]
-            i2 = dt * coef[seg, 1, 0, 2] + ic * coef[seg, 1, 1, 2] + is_ * coef[seg, 1, 2, 2]
             for c in range(3):
-                xv[c] = (am[c, 0] * i0 + am[c, 1] * i1 + am[c, 2] * i2
-                         + ba[c] * dt + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
+                xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
+                         + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         else:
@@ -773,9 +814,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     else:
         # ---- the closed form: two lanes that share nothing, so they run side by side without
         # waiting for each other: the gyro lane (ideal angle increments, attitude, the gyro's
-        # noise, processes, quantiser) on the main thread, the accelerometer lane (ideal velocity
-        # increments, labels, the accelerometer's noise, processes, quantiser, the encoder, the
-        # time stamps) on the second. Each stream is drawn in order by one lane, the lost samples
+        # noise, processes, quantiser, the time stamps) on the main thread, the accelerometer lane
+        # (ideal velocity increments, labels, the accelerometer's noise, processes, quantiser,
+        # the encoder) on the second. Each stream is drawn in order by one lane, the lost samples
         # are drawn up front (their own stream), so the data do not depend on the threads
         drops = np.zeros(0, dtype=np.int64)
         if tstate is not None and timing.drop_rate > 0:
@@ -798,6 +839,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         tg, ta_ = triads
         seg_a = np.zeros(1, dtype=np.int64)
         tt = _turn_tables(timeline, dt)
+        lin_g, lin_a = _turn_linear(coef, gim, tt, dt, gm, errors.gyro_bias, errors.magnetic, am, errors.accel_bias,
+                                    q_seg, q_nb, axes)
         phase_g, phase_a = np.zeros(4), np.zeros(4)
         iphase_g, iphase_a = np.full(2, -2, dtype=np.int64), np.full(2, -2, dtype=np.int64)
 
@@ -806,26 +849,26 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
             _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
                        gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
-                       phase_g, iphase_g, sd, sq, seg_state)
+                       lin_g, phase_g, iphase_g, sd, sq, seg_state)
             if paper is not None:
                 sd += paper.increments(sq)
             if tg.finishes:
                 triad_kernel(sd, *tg.kernel_args)
-            _close_gaps((dth, q), o0, k0, m, drops)
+            if t_stamp is not None:              # here, not in the accelerometer lane: the lanes' loads balance
+                _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[o0:o0 + m])
+            _close_gaps([a for a in (dth, q, t_stamp) if a is not None], o0, k0, m, drops)
 
         def accel_lane(k0, m):
             o0 = k0 - int(np.searchsorted(drops, k0))
             rows = slice(o0, o0 + m)
             _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, am, errors.accel_bias,
-                        rng_a, sa, tt, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows],
+                        rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows],
                         seg_a)
             if ta_.finishes:
                 triad_kernel(dvo[rows], *ta_.kernel_args)
             if encoder is not None:
                 encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
-            if t_stamp is not None:
-                _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[rows])
-            _close_gaps([a for a in (dvo, lab, turn, encoder, t_stamp) if a is not None], o0, k0, m, drops)
+            _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
 
         def accel_all():
             for k0 in range(0, n, step):
