@@ -30,10 +30,13 @@ before), timed on the first tenth of the run and scaled.
 Floors measured in the same run: the normal draws alone, with the simulator's own draws
 (numba's scalar ``standard_normal``, bit-identical to numpy's): 6 a sample (both white
 noises) and 18 (what white noise, Gauss-Markov and random walk on both triads took when each
-process state was drawn: the floor of the former "every new error" path). The simulator
-pipelines its work on two threads (``threads=2``): the main thread computes the ideal
-increments of a step of 32768 samples while the second finishes the step before (noise,
-processes, quantisers, encoder, time stamps, lost rows); the data do not depend on it.
+process state was drawn: the floor of the former "every new error" path), and case (a)'s own
+draws (6 normals for the sensors, 2 for the encoder, 1 uniform for the jitter a sample). The
+closed form runs as two lanes side by side (``threads=2``, rins_cal.simulate): the gyro lane
+(ideal angle increments, attitude, gyro noise, processes and quantiser, time stamps) on the
+main thread, the accelerometer lane (ideal velocity increments, labels, accelerometer noise,
+processes and quantiser, encoder) on the second; case (a) is also timed on one thread
+(``threads=1``, the lanes one after the other) in the same run. The data do not depend on it.
 
 ``--against REV`` times the simulator of a git revision and compares the outputs of the plain
 case and of case (a) over the first 2 h, saying whether they are bit-identical.
@@ -41,6 +44,7 @@ case and of case (a) over the first 2 h, saying whether they are bit-identical.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -108,7 +112,6 @@ def at_revision(rev: str, duration: float, repeat: int, tmp):
     """Time the simulator of git revision ``rev`` as a whole: its own rins_cal package
     (``git archive``) in a fresh process, same scenario and errors; returns (wall, cpu,
     path of its first 2 h of output)."""
-    import os
     import subprocess
     import sys
     from pathlib import Path
@@ -186,7 +189,13 @@ def main(argv=None):
         _t = best_of(lambda: simulate(preset, e_case, **kw), args.repeat)
         wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
+        rows[label + " load"] = os.getloadavg()[0]
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
+        if label.startswith("(a)"):
+            _t = best_of(lambda: simulate(preset, e_case, threads=1, **kw), args.repeat)
+            rows["(a) one thread"] = (_t.wall, _t.cpu)
+            print(f"| reference: (a) on one thread (threads=1: the two lanes one after the other) | "
+                  f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
 
     # ---- the moving base
     from rins_cal.moored import load_motion
@@ -213,6 +222,8 @@ def main(argv=None):
 
     import numba
 
+    floors = {}
+
     @numba.njit(nogil=True)
     def _draws(rng, k, out):
         for i in range(out.shape[0]):
@@ -221,9 +232,21 @@ def main(argv=None):
                 acc += rng.standard_normal()
             out[i] = acc
 
+    @numba.njit(nogil=True)
+    def _draws_a(rng, out):
+        for i in range(out.shape[0]):
+            acc = 0.0
+            for _ in range(8):
+                acc += rng.standard_normal()
+            out[i] = acc + rng.random()
+
     sink = np.empty(n)
     _draws(run_rng(preset.seed, 0, NOISE_STREAM), 1, sink[:10])
-    floors = {}
+    _draws_a(run_rng(preset.seed, 0, NOISE_STREAM), sink[:10])
+    _t = best_of(lambda: _draws_a(run_rng(preset.seed, 0, NOISE_STREAM), sink), args.repeat)
+    floors["a"] = _t.wall
+    print(f"| floor: case (a)'s draws alone (8 normals and 1 uniform a sample), one thread | "
+          f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
     for k in (6, 18):
         _t = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
         wall_k, cpu_k = _t.wall, _t.cpu
@@ -274,7 +297,14 @@ def main(argv=None):
     for label, *_ in real_cases:
         w = rows[label][0]
         print(f"{label.split(')')[0]}): {w / last:.2f}x the plain path's time, {w / wall_ref:.2f}x drawing the plain "
-              f"path's noise; target 5 M samples/s: {'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
+              f"path's noise; target 5 M samples/s: {'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M, "
+              f"load {rows[label + ' load']:.2f})")
+    wa, ca = rows[real_cases[0][0]]
+    w1, c1 = rows["(a) one thread"]
+    print(f"(a) against its references in this run: {w1 / wa:.2f}x faster than on one thread (CPU {ca / c1:.2f}x "
+          f"the one thread's), {wa / floors['a']:.2f}x the time of its draws alone on one thread; the target 5 M "
+          f"samples/s is {n / 5e6:.3f} s for these {n} samples: {'met' if n / wa >= 5e6 else 'NOT met'} "
+          f"({wa:.3f} s, {n / wa / 1e6:.2f} M samples/s wall, {n / ca / 1e6:.2f} M CPU)")
     w_np = rows["numpy moving"][0]
     for label, _ in moving_cases:
         w = rows[label][0]
@@ -283,7 +313,6 @@ def main(argv=None):
     print(f"floors, one thread: 18 normal draws a sample (the former every-new-error path's) "
           f"{n / floors[18] / 1e6:.2f} M samples/s, 6 (the sensors' draws now) {n / floors[6] / 1e6:.2f} M; "
           f"case (a) against the 18-draw floor on one thread: {floors[18] / rows[real_cases[0][0]][0]:.2f}x")
-    import os
     print(f"load average during the run: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
 
 if __name__ == "__main__":

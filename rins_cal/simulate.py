@@ -65,7 +65,7 @@ STREAMS = {
 }
 #: the samples of one step of a lane of the closed-form path (the progress is reported step by
 #: step)
-LANE_STEP = 1 << 15
+LANE_STEP = 1 << 14
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
