@@ -268,9 +268,10 @@ def main(argv=None):
             def compare(x, b, prefix, keys):
                 same = {k: (getattr(x, k).shape == b[prefix + k].shape and getattr(x, k).tobytes()
                             == b[prefix + k].tobytes()) for k in keys}
-                dmax = max(float(np.abs(x.dtheta - b[prefix + "dtheta"]).max()),
-                           float(np.abs(x.dv - b[prefix + "dv"]).max())) \
-                    if x.dtheta.shape == b[prefix + "dtheta"].shape else float("nan")
+                dmax = (max(float(np.abs(x.dtheta - b[prefix + "dtheta"]).max()),
+                            float(np.abs(x.dv - b[prefix + "dv"]).max())),
+                        float(np.abs(x.q_ns - b[prefix + "q_ns"]).max())) \
+                    if x.dtheta.shape == b[prefix + "dtheta"].shape else (float("nan"), float("nan"))
                 return same, dmax
 
             with np.load(out) as b:
@@ -282,7 +283,7 @@ def main(argv=None):
         def verdict(d, m):
             return ("bit-identical" if all(d.values()) else
                     f"DIFFER (members {', '.join(k for k, v in d.items() if not v)}; max |difference| of the "
-                    f"increments {m:.3g})")
+                    f"increments {m[0]:.3g}, of the attitude quaternions {m[1]:.3g})")
 
         print(f"speed-up against {args.against}: {wall_old / rows[cases[1][0]][0]:.2f}x (wall), "
               f"{cpu_old / rows[cases[1][0]][1]:.2f}x (CPU); outputs over the first 2 h: plain case "

@@ -69,11 +69,15 @@ LANE_STEP = 1 << 14
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _interval(seg, ta, t0s, nseg):
-    """The segment time ``ta`` lies in, searched on from segment ``seg``."""
+def _interval(seg, k, dt, t0s, durs):
+    """Sample k's interval [ta, tb], the segment ta lies in (searched on from segment ``seg``)
+    and whether the interval ends in it too."""
+    nseg = t0s.shape[0]
+    ta = k * dt
+    tb = (k + 1) * dt
     while seg + 1 < nseg and t0s[seg + 1] <= ta:
         seg += 1
-    return seg
+    return ta, tb, seg, seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -177,6 +181,50 @@ def _turn_phase(k, seg, rate, dt, tt, st, ist):
 
 
 @numba.njit(cache=True, nogil=True)
+def _span_integrals(seg, ta, tb, dt, t0s, durs, rates, coef, gim, integ):
+    """The integrals over a sample interval [ta, tb] that crosses segment boundaries, piece by
+    piece from segment ``seg`` on (libm in the turning pieces): ``integ[v]`` = Int mat_sb(t)
+    vec_b[v] dt for the four base vectors of :func:`_segment_coefficients`. Returns the segment
+    at tb and the gimbal's angle increment (3 numbers, in s)."""
+    nseg = t0s.shape[0]
+    for v in range(4):
+        for c in range(3):
+            integ[v, c] = 0.0
+    gim0 = 0.0
+    gim1 = 0.0
+    gim2 = 0.0
+    t = ta
+    while True:
+        while seg + 1 < nseg and t0s[seg + 1] <= t:
+            seg += 1
+        s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
+        if tb <= s_end:
+            t_hi = tb
+            # a whole interval inside one segment lasts dt exactly (tb - ta loses digits late in a run)
+            h = dt if t == ta else tb - t
+        else:
+            t_hi = s_end
+            h = t_hi - t
+        r_ = rates[seg]
+        if r_ == 0.0:
+            for v in range(4):
+                for c in range(3):
+                    integ[v, c] += h * coef[seg, v, 0, c]
+        else:
+            ic, is_ = _turn_terms(seg, t, t_hi, t0s, r_)
+            for v in range(4):
+                for c in range(3):
+                    integ[v, c] += h * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
+            gim0 += h * gim[seg, 0]
+            gim1 += h * gim[seg, 1]
+            gim2 += h * gim[seg, 2]
+        if t_hi >= tb or seg + 1 >= nseg:
+            break
+        t = t_hi
+    return seg, gim0, gim1, gim2
+
+
+@numba.njit(cache=True, nogil=True)
 def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
                decay, tau_c, rng, sg, tt, lin, phase, iphase, dth_out, q_out, seg_state):
     """The gyro lane's ideal part, samples k0 .. k0+m-1: angle increments (closed form of the
@@ -193,7 +241,6 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     sample wholly inside a turn takes the recurrence of :func:`_turn_phase` (tables ``tt`` of
     :func:`_turn_tables`, state ``phase``, ``iphase`` carried); a sample across a segment boundary
     the libm of each piece."""
-    nseg = t0s.shape[0]
     seg = seg_state[0]
     integ = np.zeros((4, 3))
     tmp = np.zeros(3)
@@ -208,11 +255,8 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     ch = shh = 0.0
     for j in range(m):
         k = k0 + j
-        ta = k * dt
-        tb = (k + 1) * dt
         seg_before = seg
-        seg = _interval(seg, ta, t0s, nseg)
-        whole = seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]
+        ta, tb, seg, whole = _interval(seg, k, dt, t0s, durs)
         stop = rates[seg] == 0.0 and whole
         inside = rates[seg] != 0.0 and whole
         if stop:
@@ -281,41 +325,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             for c in range(4):
                 qv[c] = ce * lin[seg, 18 + c] + se * lin[seg, 22 + c]
         else:
-            seg = seg_before
-            for r in range(4):
-                for c in range(3):
-                    integ[r, c] = 0.0
-            gim0 = 0.0
-            gim1 = 0.0
-            gim2 = 0.0
-            t = ta
-            while True:
-                while seg + 1 < nseg and t0s[seg + 1] <= t:
-                    seg += 1
-                s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
-                if tb <= s_end:
-                    t_hi = tb
-                    # a whole interval inside one segment lasts dt exactly (tb - ta loses digits late in a run)
-                    h = dt if t == ta else tb - t
-                else:
-                    t_hi = s_end
-                    h = t_hi - t
-                r_ = rates[seg]
-                if r_ == 0.0:
-                    for v in (0, 2, 3):
-                        for c in range(3):
-                            integ[v, c] += h * coef[seg, v, 0, c]
-                else:
-                    ic, is_ = _turn_terms(seg, t, t_hi, t0s, r_)
-                    for v in (0, 2, 3):
-                        for c in range(3):
-                            integ[v, c] += h * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
-                    gim0 += h * gim[seg, 0]
-                    gim1 += h * gim[seg, 1]
-                    gim2 += h * gim[seg, 2]
-                if t_hi >= tb or seg + 1 >= nseg:
-                    break
-                t = t_hi
+            seg, gim0, gim1, gim2 = _span_integrals(seg_before, ta, tb, dt, t0s, durs, rates, coef, gim, integ)
             if rates[seg] != 0.0:
                 half = 0.5 * rates[seg] * (tb - t0s[seg])
                 ch = math.cos(half)
@@ -374,24 +384,22 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
 
 
 @numba.njit(cache=True, nogil=True)
-def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
+def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
                 seg_turn, dv_out, lab_out, turn_out, seg_state):
     """The accelerometer lane's ideal part, beside :func:`_gyro_lane`: velocity increments
     (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
     ``sa``; and each interval's stop label and turn number."""
-    nseg = t0s.shape[0]
     seg = seg_state[0]
     pre_dv = np.zeros(3)
     xv = np.zeros(3)
+    integ = np.zeros((4, 3))
     cached = -1
     for j in range(m):
         k = k0 + j
-        ta = k * dt
-        tb = (k + 1) * dt
         seg_before = seg
-        seg = _interval(seg, ta, t0s, nseg)
+        ta, tb, seg, whole = _interval(seg, k, dt, t0s, durs)
         seg_start = seg          # the segment the interval starts in
-        if rates[seg] == 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
+        if rates[seg] == 0.0 and whole:
             if cached != seg:
                 cached = seg
                 f0 = dt * coef[seg, 1, 0, 0]
@@ -404,7 +412,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, lin, pha
                 xv[c] = pre_dv[c] + na
             lab = seg_labels[seg]
             trn = seg_turn[seg]
-        elif rates[seg] != 0.0 and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]):
+        elif rates[seg] != 0.0 and whole:
             # wholly inside a turn: the gyro lane's recurrence, the same numbers; the segment's
             # vectors lin[seg] (_turn_linear)
             cm, sm, _, _ = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
@@ -414,34 +422,10 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, am, ba, rng, sa, tt, lin, pha
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         else:
-            seg = seg_before
-            i0 = 0.0
-            i1 = 0.0
-            i2 = 0.0
-            t = ta
-            while True:
-                while seg + 1 < nseg and t0s[seg + 1] <= t:
-                    seg += 1
-                s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
-                if tb <= s_end:
-                    t_hi = tb
-                    h = dt if t == ta else tb - t
-                else:
-                    t_hi = s_end
-                    h = t_hi - t
-                r_ = rates[seg]
-                if r_ == 0.0:
-                    i0 += h * coef[seg, 1, 0, 0]
-                    i1 += h * coef[seg, 1, 0, 1]
-                    i2 += h * coef[seg, 1, 0, 2]
-                else:
-                    ic, is_ = _turn_terms(seg, t, t_hi, t0s, r_)
-                    i0 += h * coef[seg, 1, 0, 0] + ic * coef[seg, 1, 1, 0] + is_ * coef[seg, 1, 2, 0]
-                    i1 += h * coef[seg, 1, 0, 1] + ic * coef[seg, 1, 1, 1] + is_ * coef[seg, 1, 2, 1]
-                    i2 += h * coef[seg, 1, 0, 2] + ic * coef[seg, 1, 1, 2] + is_ * coef[seg, 1, 2, 2]
-                if t_hi >= tb or seg + 1 >= nseg:
-                    break
-                t = t_hi
+            seg, _, _, _ = _span_integrals(seg_before, ta, tb, dt, t0s, durs, rates, coef, gim, integ)
+            i0 = integ[1, 0]
+            i1 = integ[1, 1]
+            i2 = integ[1, 2]
             for c in range(3):
                 xv[c] = (am[c, 0] * i0 + am[c, 1] * i1 + am[c, 2] * i2
                          + ba[c] * dt + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
@@ -861,7 +845,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         def accel_lane(k0, m):
             o0 = k0 - int(np.searchsorted(drops, k0))
             rows = slice(o0, o0 + m)
-            _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, am, errors.accel_bias,
+            _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, am, errors.accel_bias,
                         rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows],
                         seg_a)
             if ta_.finishes:
