@@ -101,17 +101,24 @@ try:                                   # case (a), where the revision has the re
     e_real, kw = case_a(preset, errors)
     d = simulate(preset, e_real, duration=min(duration, 7200.0), field_n=field, **kw)
     arrays.update({"a_" + k: getattr(d, k) for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder")})
+    wall_a = cpu_a = float("inf")
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        simulate(preset, e_real, duration=duration, field_n=field, **kw)
+        wall_a, cpu_a = min(wall_a, time.perf_counter() - t0), min(cpu_a, time.process_time() - c0)
 except Exception as exc:               # an older simulator without these options
     print("case (a) not compared:", exc, file=sys.stderr)
+    wall_a = cpu_a = float("nan")
 np.savez(out, **arrays)
-print(wall, cpu)
+print(wall, cpu, wall_a, cpu_a)
 """
 
 
 def at_revision(rev: str, duration: float, repeat: int, tmp):
     """Time the simulator of git revision ``rev`` as a whole: its own rins_cal package
-    (``git archive``) in a fresh process, same scenario and errors; returns (wall, cpu,
-    path of its first 2 h of output)."""
+    (``git archive``) in a fresh process, same scenario and errors; returns (wall, cpu, and
+    the same for case (a), NaN where the revision cannot simulate it, path of its first 2 h
+    of output)."""
     import subprocess
     import sys
     from pathlib import Path
@@ -129,11 +136,10 @@ def at_revision(rev: str, duration: float, repeat: int, tmp):
                        env=env, cwd=str(tmp), capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"the simulator at {rev} failed: {r.stderr[-2000:]}")
-    *_, wall, cpu, used = r.stdout.split()
+    *_, wall, cpu, wall_a, cpu_a, used = r.stdout.split()
     if not Path(used).resolve().is_relative_to(src.resolve()):
         raise SystemExit(f"the revision's package was not the one imported ({used})")
-    wall, cpu = float(wall), float(cpu)
-    return wall, cpu, out
+    return float(wall), float(cpu), float(wall_a), float(cpu_a), out
 
 
 def main(argv=None):
@@ -260,7 +266,7 @@ def main(argv=None):
           f"{n / cpu_ref / 1e6:.2f} M | {wall_ref:.3f} s |")
     if args.against:
         with tempfile.TemporaryDirectory(prefix="bench_simulate_") as tmp:
-            wall_old, cpu_old, out = at_revision(args.against, duration, args.repeat, tmp)
+            wall_old, cpu_old, wall_old_a, cpu_old_a, out = at_revision(args.against, duration, args.repeat, tmp)
             errors = cases[1][1]
             a = simulate(preset, errors, duration=min(duration, 7200.0), field_n=field)
             a_real = simulate(preset, e_real, duration=min(duration, 7200.0), field_n=field, **kw_a)
@@ -280,6 +286,8 @@ def main(argv=None):
                     if "a_dtheta" in b.files else None
         print(f"| simulate at {args.against} (its own package, fresh process), {cases[1][0]} | "
               f"{n / wall_old / 1e6:.2f} M | {n / cpu_old / 1e6:.2f} M | {wall_old:.3f} s |")
+        print(f"| simulate at {args.against} (its own package, fresh process), {real_cases[0][0]} | "
+              f"{n / wall_old_a / 1e6:.2f} M | {n / cpu_old_a / 1e6:.2f} M | {wall_old_a:.3f} s |")
         def verdict(d, m):
             return ("bit-identical" if all(d.values()) else
                     f"DIFFER (members {', '.join(k for k, v in d.items() if not v)}; max |difference| of the "
@@ -289,6 +297,8 @@ def main(argv=None):
               f"{cpu_old / rows[cases[1][0]][1]:.2f}x (CPU); outputs over the first 2 h: plain case "
               + verdict(diff, dmax) + "; case (a) "
               + (verdict(*diff_a) if diff_a is not None else "not compared (the revision cannot simulate it)"))
+        wa, ca = rows[real_cases[0][0]]
+        print(f"case (a) against {args.against}: {wall_old_a / wa:.2f}x (wall), {cpu_old_a / ca:.2f}x (CPU)")
     t_tl = best_of(lambda: preset.scheme.timeline(100 * units.HOUR), 3).wall
     line = f"scheme timeline for 100 h ({len(preset.scheme.timeline(100 * units.HOUR))} segments): {t_tl:.3f} s"
     print(line)
