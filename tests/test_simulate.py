@@ -99,8 +99,9 @@ def test_turn_increments_against_extended_precision(scenario):
     """Inside a turn the closed form's cosine and sine come from the angle-addition recurrence
     (re-seeded every 16 samples, seeds from times (k - K) dt + e that lose no digits late in a
     run): against the same closed form in 80-bit arithmetic from the exact sample times the
-    velocity and angle increments agree to a few 1e-16 of their size over the whole 2 h, where
-    libm at the rounded times k dt (the former formula) was off by up to 1e-10 at the end."""
+    velocity and angle increments agree to a few 1e-16 of their size over the whole 2 h, and
+    the attitude quaternions to 2e-15, where libm at the rounded times k dt (the former formula)
+    was off by up to 7e-11 and 2.4e-14 at the end."""
     from rins_cal.simulate import _scheme_timeline, _segment_coefficients
 
     field = scenario.field_n()
@@ -128,4 +129,19 @@ def test_turn_increments_against_extended_precision(scenario):
         rel = np.abs(x - ref).max(axis=1) / np.linalg.norm(ref, axis=1)
         assert rel.max() < 2e-15, rel.max()
     assert np.abs(np.linalg.norm(d.q_ns, axis=1) - 1).max() < 1e-15
+    # the attitude at the end of each such sample: q_nb (cos h, a sin h) q_bs0, h = r (tb - t0) / 2
+    from rins_cal.rotation import mat_to_quat
+
+    q_nb, q_seg, a = mat_to_quat(np.asarray(scenario.mat_nb)), mat_to_quat(tl.mat_bs0[seg]), tl.axis_b[seg]
+    half = r * ((k + 1).astype(L) * L(dt) - tl.t0[seg].astype(L)) / 2
+    p = np.concatenate([np.cos(half)[:, None], a * np.sin(half)[:, None]], axis=1).astype(float)
+
+    def qmul(x, y):
+        return np.stack([x[..., 0] * y[..., 0] - np.sum(x[..., 1:] * y[..., 1:], axis=-1),
+                         *(x[..., 0, None] * y[..., 1:] + y[..., 0, None] * x[..., 1:]
+                           + np.cross(x[..., 1:], y[..., 1:])).T], axis=-1)
+
+    q_ref = qmul(np.broadcast_to(q_nb, p.shape), qmul(p, q_seg))
+    sign = np.sign(np.sum(q_ref * d.q_ns[inside], axis=1))[:, None]
+    assert np.abs(d.q_ns[inside] * sign - q_ref).max() < 2e-15
     assert k.max() > 700000                             # the check reaches the end of the run
