@@ -75,7 +75,8 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "quantise_dithered", "triad_kernel", "innovation_step", "finish_axis", "draw_block", "DRAW_BLOCK", "QUANTISERS"]
+           "quantise", "quantise_dithered", "triad_kernel", "innovation_step", "finish_axis", "draw_block",
+           "DRAW_BLOCK", "QUANTISERS"]
 
 from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 

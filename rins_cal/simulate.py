@@ -6,7 +6,10 @@ true angular rate and specific force in the instantaneous IMU frame:
     dtheta_k = Int (mat_sn(t) w_ie_n + w_bs_s) dt,     dv_k = Int mat_sn(t) f_n dt,
 
 with f_n = -g_n (static), evaluated in closed form within each turn (about a fixed
-base axis the rotation is ``R(a, r t)``, whose integral is elementary). Every error of
+base axis the rotation is ``R(a, r t)``, whose integral is elementary; inside a turn the
+cosine and sine of the turn angle advance by the angle-addition recurrence, re-seeded from
+libm every :data:`TURN_RESEED` samples, which keeps the increments within a few 1e-16 of the
+exact closed form over long runs, :func:`_turn_phase`). Every error of
 :class:`rins_cal.sensors.SensorErrors` is applied to them (SPEC model); the thermal
 lag state is integrated exactly in stops and to O(dt^2/T_th) in turns. The thermal
 state starts settled in the start attitude (``tau(0) = u_g,s(0)``).
@@ -17,10 +20,10 @@ steps so a long run shows progress. The closed form runs as two lanes that share
 (:func:`_gyro_lane`: ideal angle increments, attitude, the gyro's noise, processes
 (innovations form, :mod:`rins_cal.processes`) and quantiser; :func:`_accel_lane`: ideal
 velocity increments, labels, the accelerometer's, then the encoder; the time stamps go with
-the gyro lane, which has less to do), one per thread, side by side (:data:`LANE_STEP`); the quadrature path (:mod:`rins_cal.kinematics`)
-computes a step's ideal increments while a second thread finishes the step before. Every
-stream is drawn in order by one thread, so the data do not depend on the thread count or
-the chunk.
+the gyro lane, which has less to do), one per thread, side by side (:data:`LANE_STEP`); the
+quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
+thread finishes the step before. Every stream is drawn in order by one thread, so the data do
+not depend on the thread count or the chunk.
 """
 from __future__ import annotations
 
@@ -81,10 +84,11 @@ def _interval(seg, k, dt, t0s, durs):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _turn_terms(seg, t, t_hi, t0s, rate):
-    """(Int cos(theta) dt, Int sin(theta) dt) over [t, t_hi] inside turning segment ``seg``."""
-    tha = rate * (t - t0s[seg])
-    thb = rate * (t_hi - t0s[seg])
+def _turn_terms(tau_lo, tau_hi, rate):
+    """(Int cos(theta) dt, Int sin(theta) dt) over the times [tau_lo, tau_hi] since the start
+    of a turn of rate ``rate``, theta = rate tau."""
+    tha = rate * tau_lo
+    thb = rate * tau_hi
     mid = 0.5 * (tha + thb)
     sh = math.sin(0.5 * (thb - tha))
     return 2.0 * math.cos(mid) * sh / rate, 2.0 * math.sin(mid) * sh / rate
@@ -98,18 +102,17 @@ TURN_RESEED = 16
 def _turn_tables(timeline: Timeline, dt: float) -> np.ndarray:
     """Per segment, for the recurrence of :func:`_turn_phase`: (2 sin(r dt / 2) / r, cos(r dt),
     sin(r dt), cos(r dt / 2), sin(r dt / 2), K, e) with K the sample nearest the segment's
-    start and e = K dt - t0 exactly rounded (0 for a stop), so that a time k dt - t0 inside
-    the segment is (k - K) dt + e, small numbers that lose no digits late in a run."""
+    start and e = K dt - t0 exactly rounded (the first five 0 for a stop), so that a time
+    k dt - t0 in the segment is (k - K) dt + e, small numbers that lose no digits late in a run."""
     from fractions import Fraction
 
     tt = np.zeros((len(timeline), 7))
     for i, (t0, r) in enumerate(zip(timeline.t0.tolist(), timeline.rate.tolist())):
-        if r == 0.0:
-            continue
-        d = r * dt
         big_k = round(t0 / dt)
-        tt[i] = (2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d), math.sin(0.5 * d),
-                 big_k, float(Fraction(big_k) * Fraction(dt) - Fraction(t0)))
+        tt[i, 5:] = big_k, float(Fraction(big_k) * Fraction(dt) - Fraction(t0))
+        if r != 0.0:
+            d = r * dt
+            tt[i, :5] = 2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d), math.sin(0.5 * d)
     return tt
 
 
@@ -181,11 +184,14 @@ def _turn_phase(k, seg, rate, dt, tt, st, ist):
 
 
 @numba.njit(cache=True, nogil=True)
-def _span_integrals(seg, ta, tb, dt, t0s, durs, rates, coef, gim, integ):
-    """The integrals over a sample interval [ta, tb] that crosses segment boundaries, piece by
-    piece from segment ``seg`` on (libm in the turning pieces): ``integ[v]`` = Int mat_sb(t)
-    vec_b[v] dt for the four base vectors of :func:`_segment_coefficients`. Returns the segment
-    at tb and the gimbal's angle increment (3 numbers, in s)."""
+def _span_integrals(seg, k, dt, t0s, durs, rates, coef, gim, tt, integ):
+    """The integrals over sample k's interval [k dt, (k+1) dt] when it crosses segment
+    boundaries, piece by piece from segment ``seg`` on (libm in the turning pieces):
+    ``integ[v]`` = Int mat_sb(t) vec_b[v] dt for the four base vectors of
+    :func:`_segment_coefficients`. The times since each segment's start are those of
+    :func:`_turn_tables` (``tt``): (k - K) dt + e at the interval's ends, the segment's
+    duration at its end. Returns the segment at the interval's end and the gimbal's angle
+    increment (3 numbers, in s)."""
     nseg = t0s.shape[0]
     for v in range(4):
         for c in range(3):
@@ -193,25 +199,28 @@ def _span_integrals(seg, ta, tb, dt, t0s, durs, rates, coef, gim, integ):
     gim0 = 0.0
     gim1 = 0.0
     gim2 = 0.0
+    ta = k * dt
+    tb = (k + 1) * dt
     t = ta
     while True:
         while seg + 1 < nseg and t0s[seg + 1] <= t:
             seg += 1
         s_end = t0s[seg] + durs[seg] if seg + 1 < nseg else 1e300
+        tau_lo = (k - tt[seg, 5]) * dt + tt[seg, 6] if t == ta else t - t0s[seg]
         if tb <= s_end:
             t_hi = tb
-            # a whole interval inside one segment lasts dt exactly (tb - ta loses digits late in a run)
-            h = dt if t == ta else tb - t
+            tau_hi = (k + 1 - tt[seg, 5]) * dt + tt[seg, 6]
         else:
             t_hi = s_end
-            h = t_hi - t
+            tau_hi = durs[seg]
+        h = tau_hi - tau_lo
         r_ = rates[seg]
         if r_ == 0.0:
             for v in range(4):
                 for c in range(3):
                     integ[v, c] += h * coef[seg, v, 0, c]
         else:
-            ic, is_ = _turn_terms(seg, t, t_hi, t0s, r_)
+            ic, is_ = _turn_terms(tau_lo, tau_hi, r_)
             for v in range(4):
                 for c in range(3):
                     integ[v, c] += h * coef[seg, v, 0, c] + ic * coef[seg, v, 1, c] + is_ * coef[seg, v, 2, c]
@@ -325,9 +334,9 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             for c in range(4):
                 qv[c] = ce * lin[seg, 18 + c] + se * lin[seg, 22 + c]
         else:
-            seg, gim0, gim1, gim2 = _span_integrals(seg_before, ta, tb, dt, t0s, durs, rates, coef, gim, integ)
+            seg, gim0, gim1, gim2 = _span_integrals(seg_before, k, dt, t0s, durs, rates, coef, gim, tt, integ)
             if rates[seg] != 0.0:
-                half = 0.5 * rates[seg] * (tb - t0s[seg])
+                half = 0.5 * rates[seg] * ((k + 1 - tt[seg, 5]) * dt + tt[seg, 6])
                 ch = math.cos(half)
                 shh = math.sin(half)
         if not stop and not inside:
@@ -422,7 +431,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         else:
-            seg, _, _, _ = _span_integrals(seg_before, ta, tb, dt, t0s, durs, rates, coef, gim, integ)
+            seg, _, _, _ = _span_integrals(seg_before, k, dt, t0s, durs, rates, coef, gim, tt, integ)
             i0 = integ[1, 0]
             i1 = integ[1, 1]
             i2 = integ[1, 2]

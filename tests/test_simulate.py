@@ -101,7 +101,8 @@ def test_turn_increments_against_extended_precision(scenario):
     run): against the same closed form in 80-bit arithmetic from the exact sample times the
     velocity and angle increments agree to a few 1e-16 of their size over the whole 2 h, and
     the attitude quaternions to 2e-15, where libm at the rounded times k dt (the former formula)
-    was off by up to 7e-11 and 2.4e-14 at the end."""
+    was off by up to 7e-11 and 2.4e-14 at the end; a sample across a segment boundary is
+    integrated piece by piece from the times since each segment's start, to 1e-12."""
     from rins_cal.simulate import _scheme_timeline, _segment_coefficients
 
     field = scenario.field_n()
@@ -145,3 +146,25 @@ def test_turn_increments_against_extended_precision(scenario):
     sign = np.sign(np.sum(q_ref * d.q_ns[inside], axis=1))[:, None]
     assert np.abs(d.q_ns[inside] * sign - q_ref).max() < 2e-15
     assert k.max() > 700000                             # the check reaches the end of the run
+    # the samples across a segment boundary (turn to stop, stop to turn), piece by piece: at
+    # 97.31 Hz no segment of 30 s ends on a sample boundary
+    sc = scenario.with_(rate_hz=97.31)
+    d = simulate(sc, SensorErrors(), duration=7200.0, field_n=field, threads=1)
+    dt = sc.dt
+    kk = np.arange(d.n - 1)
+    seg = np.searchsorted(tl.t0, kk * dt, side="right") - 1
+    ks = kk[(kk + 1) * dt > (tl.t0 + tl.duration)[seg]]
+    assert len(ks) > 200 and ks.max() > 690000
+    dv_ref = np.zeros((len(ks), 3), dtype=L)
+    for i, k in enumerate(ks):
+        s0 = np.searchsorted(tl.t0, k * dt, side="right") - 1
+        for sg, lo, hi in ((s0, L(k) * L(dt) - L(tl.t0[s0]), L(tl.duration[s0])),
+                           (s0 + 1, L(0), L(k + 1) * L(dt) - L(tl.t0[s0 + 1]))):
+            rr, cc = L(tl.rate[sg]), coef[sg, 1].astype(L)
+            dv_ref[i] += (hi - lo) * cc[0]
+            if rr != 0:
+                dv_ref[i] += ((np.sin(rr * hi) - np.sin(rr * lo)) * cc[1] - (np.cos(rr * hi) - np.cos(rr * lo)) * cc[2]) / rr
+    dv_ref = dv_ref.astype(float)
+    # the pieces' times since their segment's start (up to 30 s) carry their ulp, 3.6e-15 s, i.e.
+    # 3.5e-13 of a sample; the rounded time k dt late in the run (the former formula) 9e-13 s
+    assert (np.abs(d.dv[ks] - dv_ref).max(axis=1) / np.linalg.norm(dv_ref, axis=1)).max() < 1e-12
