@@ -246,10 +246,10 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
 
     A sample wholly inside a stop takes a fast path: everything but the thermal lag and the
     noise is constant through the stop, so the constant part of each sum is formed once per
-    stop, with the same operations in the same order as the general path (bit-identical). A
-    sample wholly inside a turn takes the recurrence of :func:`_turn_phase` (tables ``tt`` of
-    :func:`_turn_tables`, state ``phase``, ``iphase`` carried); a sample across a segment boundary
-    the libm of each piece."""
+    stop (the numbers of the former kernel to the bit). A sample wholly inside a turn takes the
+    recurrence of :func:`_turn_phase` (tables ``tt`` of :func:`_turn_tables`, state ``phase``,
+    ``iphase`` carried) and the segment's linear forms ``lin`` (:func:`_turn_linear`); a
+    sample across a segment boundary is integrated piece by piece (:func:`_span_integrals`)."""
     seg = seg_state[0]
     integ = np.zeros((4, 3))
     tmp = np.zeros(3)
