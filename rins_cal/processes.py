@@ -216,11 +216,12 @@ def quantise_dithered(x, q, remainder, last, dither):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def innovation_step(p00, p01, p11, c):
+def innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr):
     """One step of the innovations form's deterministic recursion (module docstring), common to
-    the three axes of a triad: from the error covariance (P00, P01, P11) and the constants ``c``
-    of :meth:`TriadProcess.innovations`, the next covariance, the gains (K0, K1) and sqrt(S)."""
-    ph, h0, h1, q0, q1, a0, a1, aq, rr = c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10]
+    the three axes of a triad: from the error covariance (P00, P01, P11) and the constants
+    ``coef[2:]`` of :meth:`TriadProcess.innovations` (numbers, not the array: an array passed
+    to an inlined function costs two reference-count operations a call), the next covariance,
+    the gains (K0, K1) and sqrt(S)."""
     hp0 = h0 * p00 + h1 * p01
     hp1 = h0 * p01 + h1 * p11
     s = h0 * hp0 + h1 * hp1 + aq + rr
@@ -233,21 +234,22 @@ def innovation_step(p00, p01, p11, c):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def finish_axis(x, z, u, act, ss, k0, k1, c, xh0, xh1, q, dith, rem, last):
+def finish_axis(x, z, u, act, ss, k0, k1, w, ph, h0, h1, xh0, xh1, q, dith, rem, last):
     """One axis of one sample: the deterministic increment ``x`` plus the innovations form's
-    output (``act``; predicted state (xh0, xh1), gains from :func:`innovation_step`) or the
-    white noise ``c[0] z``, ``z`` the axis's standard normal draw (0 when neither is on), then
+    output (``act``; predicted state (xh0, xh1), gains from :func:`innovation_step`, ``ph``,
+    ``h0``, ``h1`` = ``coef[2:5]``) or the white noise ``w z`` (``w`` = ``coef[0]``), ``z`` the
+    axis's standard normal draw (0 when neither is on), then
     the counter of quantum ``q`` (``q > 0``; ``dith``: the dithered counter, dither angle
     ``q u``, ``u`` the axis's uniform draw), remainder ``rem`` and last dither angle ``last``
     carried. Returns (x, xh0, xh1, rem, last). The draws are the caller's, so each stream is
     drawn where its loop runs (a generator passed down costs more than the step)."""
     if act:
         e = ss * z
-        x = x + (c[3] * xh0 + c[4] * xh1 + e)
-        xh0 = c[2] * xh0 + k0 * e
+        x = x + (h0 * xh0 + h1 * xh1 + e)
+        xh0 = ph * xh0 + k0 * e
         xh1 = xh1 + k1 * e
-    elif c[0] > 0.0:
-        x = x + z * c[0]
+    elif w > 0.0:
+        x = x + z * w
     if q > 0.0:
         if dith:
             d = q * u
@@ -288,6 +290,8 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
     r0, r1, r2, l0, l1, l2 = rem[0], rem[1], rem[2], last[0], last[1], last[2]
     k0 = k1 = ss = 0.0
     qq = q if quant else 0.0
+    w, ph, h0, h1, q0, q1, a0, a1, aq, rr = (coef[0], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7],
+                                             coef[8], coef[9], coef[10])
     zb = np.zeros(3 * DRAW_BLOCK)
     ub = np.zeros(3 * DRAW_BLOCK)
     m = x.shape[0]
@@ -300,14 +304,14 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
         for jj in range(mb):
             j = jb + jj
             if act:
-                p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, coef)
+                p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
             i = 3 * jj
-            x[j, 0], x00, x01, r0, l0 = finish_axis(x[j, 0], zb[i], ub[i], act, ss, k0, k1, coef, x00, x01, qq, dith,
-                                                    r0, l0)
-            x[j, 1], x10, x11, r1, l1 = finish_axis(x[j, 1], zb[i + 1], ub[i + 1], act, ss, k0, k1, coef, x10, x11,
-                                                    qq, dith, r1, l1)
-            x[j, 2], x20, x21, r2, l2 = finish_axis(x[j, 2], zb[i + 2], ub[i + 2], act, ss, k0, k1, coef, x20, x21,
-                                                    qq, dith, r2, l2)
+            x[j, 0], x00, x01, r0, l0 = finish_axis(x[j, 0], zb[i], ub[i], act, ss, k0, k1, w, ph, h0, h1, x00, x01,
+                                                    qq, dith, r0, l0)
+            x[j, 1], x10, x11, r1, l1 = finish_axis(x[j, 1], zb[i + 1], ub[i + 1], act, ss, k0, k1, w, ph, h0, h1,
+                                                    x10, x11, qq, dith, r1, l1)
+            x[j, 2], x20, x21, r2, l2 = finish_axis(x[j, 2], zb[i + 2], ub[i + 2], act, ss, k0, k1, w, ph, h0, h1,
+                                                    x20, x21, qq, dith, r2, l2)
     cov[0], cov[1], cov[2] = p00, p01, p11
     xhat[0, 0], xhat[0, 1], xhat[1, 0], xhat[1, 1], xhat[2, 0], xhat[2, 1] = x00, x01, x10, x11, x20, x21
     rem[0], rem[1], rem[2], last[0], last[1], last[2] = r0, r1, r2, l0, l1, l2
