@@ -30,10 +30,13 @@ before), timed on the first tenth of the run and scaled.
 Floors measured in the same run: the normal draws alone, with the simulator's own draws
 (numba's scalar ``standard_normal``, bit-identical to numpy's): 6 a sample (both white
 noises) and 18 (what white noise, Gauss-Markov and random walk on both triads took when each
-process state was drawn: the floor of the former "every new error" path). The simulator
-pipelines its work on two threads (``threads=2``): the main thread computes the ideal
-increments of a step of 32768 samples while the second finishes the step before (noise,
-processes, quantisers, encoder, time stamps, lost rows); the data do not depend on it.
+process state was drawn: the floor of the former "every new error" path), and case (a)'s own
+draws (6 normals for the sensors, 2 for the encoder, 1 uniform for the jitter a sample). The
+closed form runs as two lanes side by side (``threads=2``, rins_cal.simulate): the gyro lane
+(ideal angle increments, attitude, gyro noise, processes and quantiser, time stamps) on the
+main thread, the accelerometer lane (ideal velocity increments, labels, accelerometer noise,
+processes and quantiser, encoder) on the second; case (a) is also timed on one thread
+(``threads=1``, the lanes one after the other) in the same run. The data do not depend on it.
 
 ``--against REV`` times the simulator of a git revision and compares the outputs of the plain
 case and of case (a) over the first 2 h, saying whether they are bit-identical.
@@ -41,6 +44,7 @@ case and of case (a) over the first 2 h, saying whether they are bit-identical.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -97,18 +101,24 @@ try:                                   # case (a), where the revision has the re
     e_real, kw = case_a(preset, errors)
     d = simulate(preset, e_real, duration=min(duration, 7200.0), field_n=field, **kw)
     arrays.update({"a_" + k: getattr(d, k) for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder")})
+    wall_a = cpu_a = float("inf")
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        simulate(preset, e_real, duration=duration, field_n=field, **kw)
+        wall_a, cpu_a = min(wall_a, time.perf_counter() - t0), min(cpu_a, time.process_time() - c0)
 except Exception as exc:               # an older simulator without these options
     print("case (a) not compared:", exc, file=sys.stderr)
+    wall_a = cpu_a = float("nan")
 np.savez(out, **arrays)
-print(wall, cpu)
+print(wall, cpu, wall_a, cpu_a)
 """
 
 
 def at_revision(rev: str, duration: float, repeat: int, tmp):
     """Time the simulator of git revision ``rev`` as a whole: its own rins_cal package
-    (``git archive``) in a fresh process, same scenario and errors; returns (wall, cpu,
-    path of its first 2 h of output)."""
-    import os
+    (``git archive``) in a fresh process, same scenario and errors; returns (wall, cpu, and
+    the same for case (a), NaN where the revision cannot simulate it, path of its first 2 h
+    of output)."""
     import subprocess
     import sys
     from pathlib import Path
@@ -126,11 +136,10 @@ def at_revision(rev: str, duration: float, repeat: int, tmp):
                        env=env, cwd=str(tmp), capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"the simulator at {rev} failed: {r.stderr[-2000:]}")
-    *_, wall, cpu, used = r.stdout.split()
+    *_, wall, cpu, wall_a, cpu_a, used = r.stdout.split()
     if not Path(used).resolve().is_relative_to(src.resolve()):
         raise SystemExit(f"the revision's package was not the one imported ({used})")
-    wall, cpu = float(wall), float(cpu)
-    return wall, cpu, out
+    return float(wall), float(cpu), float(wall_a), float(cpu_a), out
 
 
 def main(argv=None):
@@ -186,7 +195,13 @@ def main(argv=None):
         _t = best_of(lambda: simulate(preset, e_case, **kw), args.repeat)
         wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
+        rows[label + " load"] = os.getloadavg()[0]
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
+        if label.startswith("(a)"):
+            _t = best_of(lambda: simulate(preset, e_case, threads=1, **kw), args.repeat)
+            rows["(a) one thread"] = (_t.wall, _t.cpu)
+            print(f"| reference: (a) on one thread (threads=1: the two lanes one after the other) | "
+                  f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
 
     # ---- the moving base
     from rins_cal.moored import load_motion
@@ -213,6 +228,8 @@ def main(argv=None):
 
     import numba
 
+    floors = {}
+
     @numba.njit(nogil=True)
     def _draws(rng, k, out):
         for i in range(out.shape[0]):
@@ -221,9 +238,21 @@ def main(argv=None):
                 acc += rng.standard_normal()
             out[i] = acc
 
+    @numba.njit(nogil=True)
+    def _draws_a(rng, out):
+        for i in range(out.shape[0]):
+            acc = 0.0
+            for _ in range(8):
+                acc += rng.standard_normal()
+            out[i] = acc + rng.random()
+
     sink = np.empty(n)
     _draws(run_rng(preset.seed, 0, NOISE_STREAM), 1, sink[:10])
-    floors = {}
+    _draws_a(run_rng(preset.seed, 0, NOISE_STREAM), sink[:10])
+    _t = best_of(lambda: _draws_a(run_rng(preset.seed, 0, NOISE_STREAM), sink), args.repeat)
+    floors["a"] = _t.wall
+    print(f"| floor: case (a)'s draws alone (8 normals and 1 uniform a sample), one thread | "
+          f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
     for k in (6, 18):
         _t = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
         wall_k, cpu_k = _t.wall, _t.cpu
@@ -237,7 +266,7 @@ def main(argv=None):
           f"{n / cpu_ref / 1e6:.2f} M | {wall_ref:.3f} s |")
     if args.against:
         with tempfile.TemporaryDirectory(prefix="bench_simulate_") as tmp:
-            wall_old, cpu_old, out = at_revision(args.against, duration, args.repeat, tmp)
+            wall_old, cpu_old, wall_old_a, cpu_old_a, out = at_revision(args.against, duration, args.repeat, tmp)
             errors = cases[1][1]
             a = simulate(preset, errors, duration=min(duration, 7200.0), field_n=field)
             a_real = simulate(preset, e_real, duration=min(duration, 7200.0), field_n=field, **kw_a)
@@ -245,9 +274,10 @@ def main(argv=None):
             def compare(x, b, prefix, keys):
                 same = {k: (getattr(x, k).shape == b[prefix + k].shape and getattr(x, k).tobytes()
                             == b[prefix + k].tobytes()) for k in keys}
-                dmax = max(float(np.abs(x.dtheta - b[prefix + "dtheta"]).max()),
-                           float(np.abs(x.dv - b[prefix + "dv"]).max())) \
-                    if x.dtheta.shape == b[prefix + "dtheta"].shape else float("nan")
+                dmax = (max(float(np.abs(x.dtheta - b[prefix + "dtheta"]).max()),
+                            float(np.abs(x.dv - b[prefix + "dv"]).max())),
+                        float(np.abs(x.q_ns - b[prefix + "q_ns"]).max())) \
+                    if x.dtheta.shape == b[prefix + "dtheta"].shape else (float("nan"), float("nan"))
                 return same, dmax
 
             with np.load(out) as b:
@@ -256,15 +286,19 @@ def main(argv=None):
                     if "a_dtheta" in b.files else None
         print(f"| simulate at {args.against} (its own package, fresh process), {cases[1][0]} | "
               f"{n / wall_old / 1e6:.2f} M | {n / cpu_old / 1e6:.2f} M | {wall_old:.3f} s |")
+        print(f"| simulate at {args.against} (its own package, fresh process), {real_cases[0][0]} | "
+              f"{n / wall_old_a / 1e6:.2f} M | {n / cpu_old_a / 1e6:.2f} M | {wall_old_a:.3f} s |")
         def verdict(d, m):
             return ("bit-identical" if all(d.values()) else
                     f"DIFFER (members {', '.join(k for k, v in d.items() if not v)}; max |difference| of the "
-                    f"increments {m:.3g})")
+                    f"increments {m[0]:.3g}, of the attitude quaternions {m[1]:.3g})")
 
         print(f"speed-up against {args.against}: {wall_old / rows[cases[1][0]][0]:.2f}x (wall), "
               f"{cpu_old / rows[cases[1][0]][1]:.2f}x (CPU); outputs over the first 2 h: plain case "
               + verdict(diff, dmax) + "; case (a) "
               + (verdict(*diff_a) if diff_a is not None else "not compared (the revision cannot simulate it)"))
+        wa, ca = rows[real_cases[0][0]]
+        print(f"case (a) against {args.against}: {wall_old_a / wa:.2f}x (wall), {cpu_old_a / ca:.2f}x (CPU)")
     t_tl = best_of(lambda: preset.scheme.timeline(100 * units.HOUR), 3).wall
     line = f"scheme timeline for 100 h ({len(preset.scheme.timeline(100 * units.HOUR))} segments): {t_tl:.3f} s"
     print(line)
@@ -274,7 +308,14 @@ def main(argv=None):
     for label, *_ in real_cases:
         w = rows[label][0]
         print(f"{label.split(')')[0]}): {w / last:.2f}x the plain path's time, {w / wall_ref:.2f}x drawing the plain "
-              f"path's noise; target 5 M samples/s: {'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
+              f"path's noise; target 5 M samples/s: {'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M, "
+              f"load {rows[label + ' load']:.2f})")
+    wa, ca = rows[real_cases[0][0]]
+    w1, c1 = rows["(a) one thread"]
+    print(f"(a) against its references in this run: {w1 / wa:.2f}x faster than on one thread (CPU {ca / c1:.2f}x "
+          f"the one thread's), {wa / floors['a']:.2f}x the time of its draws alone on one thread; the target 5 M "
+          f"samples/s is {n / 5e6:.3f} s for these {n} samples: {'met' if n / wa >= 5e6 else 'NOT met'} "
+          f"({wa:.3f} s, {n / wa / 1e6:.2f} M samples/s wall, {n / ca / 1e6:.2f} M CPU)")
     w_np = rows["numpy moving"][0]
     for label, _ in moving_cases:
         w = rows[label][0]
@@ -283,7 +324,6 @@ def main(argv=None):
     print(f"floors, one thread: 18 normal draws a sample (the former every-new-error path's) "
           f"{n / floors[18] / 1e6:.2f} M samples/s, 6 (the sensors' draws now) {n / floors[6] / 1e6:.2f} M; "
           f"case (a) against the 18-draw floor on one thread: {floors[18] / rows[real_cases[0][0]][0]:.2f}x")
-    import os
     print(f"load average during the run: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
 
 if __name__ == "__main__":

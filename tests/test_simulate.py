@@ -93,3 +93,78 @@ def test_dataset_into_missing_folder_is_a_clear_error(tmp_path, scenario):
     d = simulate(scenario, duration=10.0)
     with pytest.raises(InputError, match="folder does not exist"):
         write_dataset(tmp_path / "nope" / "d.npz", d)
+
+
+def test_turn_increments_against_extended_precision(scenario):
+    """Inside a turn the closed form's cosine and sine come from the angle-addition recurrence
+    (re-seeded every 16 samples, seeds from times (k - K) dt + e that lose no digits late in a
+    run): against the same closed form in 80-bit arithmetic from the exact sample times the
+    velocity and angle increments agree to a few 1e-16 of their size over the whole 2 h, and
+    the attitude quaternions to 2e-15, where libm at the rounded times k dt (the former formula)
+    was off by up to 7e-11 and 2.4e-14 at the end; a sample across a segment boundary is
+    integrated piece by piece from the times since each segment's start, to 1e-12."""
+    from rins_cal.simulate import _scheme_timeline, _segment_coefficients
+
+    field = scenario.field_n()
+    d = simulate(scenario, SensorErrors(), duration=7200.0, field_n=field, threads=1)
+    tl = _scheme_timeline(scenario.scheme, 7200.0, None)
+    dt, site = scenario.dt, scenario.site
+    mat_bn = np.asarray(scenario.mat_nb).T
+    g_n = site.g_n
+    coef, gim = _segment_coefficients(tl, np.stack([mat_bn @ site.w_ie_n, mat_bn @ (-g_n), mat_bn @ field,
+                                                    mat_bn @ (g_n / np.linalg.norm(g_n))]))
+    L = np.longdouble
+    k = np.arange(d.n)
+    seg = np.searchsorted(tl.t0, k * dt, side="right") - 1
+    inside = (tl.rate[seg] != 0) & ((k + 1) * dt <= (tl.t0 + tl.duration)[seg]) & (k * dt >= tl.t0[seg])
+    k, seg = k[inside], seg[inside]
+    r = tl.rate[seg].astype(L)
+    mid = r * ((k.astype(L) + L(0.5)) * L(dt) - tl.t0[seg].astype(L))
+    width = 2 * np.sin(r * L(dt) / 2) / r
+    ic, is_ = (np.cos(mid) * width)[:, None], (np.sin(mid) * width)[:, None]
+    c = coef[seg].astype(L)
+    dv = L(dt) * c[:, 1, 0] + ic * c[:, 1, 1] + is_ * c[:, 1, 2]
+    dth = L(dt) * (c[:, 0, 0] + gim[seg].astype(L)) + ic * c[:, 0, 1] + is_ * c[:, 0, 2]
+    for x, ref in ((d.dv[inside], dv), (d.dtheta[inside], dth)):
+        ref = ref.astype(float)
+        rel = np.abs(x - ref).max(axis=1) / np.linalg.norm(ref, axis=1)
+        assert rel.max() < 2e-15, rel.max()
+    assert np.abs(np.linalg.norm(d.q_ns, axis=1) - 1).max() < 1e-15
+    # the attitude at the end of each such sample: q_nb (cos h, a sin h) q_bs0, h = r (tb - t0) / 2
+    from rins_cal.rotation import mat_to_quat
+
+    q_nb, q_seg, a = mat_to_quat(np.asarray(scenario.mat_nb)), mat_to_quat(tl.mat_bs0[seg]), tl.axis_b[seg]
+    half = r * ((k + 1).astype(L) * L(dt) - tl.t0[seg].astype(L)) / 2
+    p = np.concatenate([np.cos(half)[:, None], a * np.sin(half)[:, None]], axis=1).astype(float)
+
+    def qmul(x, y):
+        return np.stack([x[..., 0] * y[..., 0] - np.sum(x[..., 1:] * y[..., 1:], axis=-1),
+                         *(x[..., 0, None] * y[..., 1:] + y[..., 0, None] * x[..., 1:]
+                           + np.cross(x[..., 1:], y[..., 1:])).T], axis=-1)
+
+    q_ref = qmul(np.broadcast_to(q_nb, p.shape), qmul(p, q_seg))
+    sign = np.sign(np.sum(q_ref * d.q_ns[inside], axis=1))[:, None]
+    assert np.abs(d.q_ns[inside] * sign - q_ref).max() < 2e-15
+    assert k.max() > 700000                             # the check reaches the end of the run
+    # the samples across a segment boundary (turn to stop, stop to turn), piece by piece: at
+    # 97.31 Hz no segment of 30 s ends on a sample boundary
+    sc = scenario.with_(rate_hz=97.31)
+    d = simulate(sc, SensorErrors(), duration=7200.0, field_n=field, threads=1)
+    dt = sc.dt
+    kk = np.arange(d.n - 1)
+    seg = np.searchsorted(tl.t0, kk * dt, side="right") - 1
+    ks = kk[(kk + 1) * dt > (tl.t0 + tl.duration)[seg]]
+    assert len(ks) > 200 and ks.max() > 690000
+    dv_ref = np.zeros((len(ks), 3), dtype=L)
+    for i, k in enumerate(ks):
+        s0 = np.searchsorted(tl.t0, k * dt, side="right") - 1
+        for sg, lo, hi in ((s0, L(k) * L(dt) - L(tl.t0[s0]), L(tl.duration[s0])),
+                           (s0 + 1, L(0), L(k + 1) * L(dt) - L(tl.t0[s0 + 1]))):
+            rr, cc = L(tl.rate[sg]), coef[sg, 1].astype(L)
+            dv_ref[i] += (hi - lo) * cc[0]
+            if rr != 0:
+                dv_ref[i] += ((np.sin(rr * hi) - np.sin(rr * lo)) * cc[1] - (np.cos(rr * hi) - np.cos(rr * lo)) * cc[2]) / rr
+    dv_ref = dv_ref.astype(float)
+    # the pieces' times since their segment's start (up to 30 s) carry their ulp, 3.6e-15 s, i.e.
+    # 3.5e-13 of a sample; the rounded time k dt late in the run (the former formula) 9e-13 s
+    assert (np.abs(d.dv[ks] - dv_ref).max(axis=1) / np.linalg.norm(dv_ref, axis=1)).max() < 1e-12
