@@ -62,7 +62,8 @@ from . import earth
 from .rotation import mat_to_quat
 
 __all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
-           "errors_kernel", "quadrature_kernel", "QuadraturePath", "PHASOR_BLOCK"]
+           "errors_kernel", "quadrature_kernel", "cheb_kernel", "chebyshev_plan", "chebyshev_bound", "QuadraturePath",
+           "PHASOR_BLOCK", "CHEB_TOL"]
 
 GL_X = np.array([-math.sqrt(0.6), 0.0, math.sqrt(0.6)])
 GL_W = np.array([5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0])
@@ -882,6 +883,422 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
         turn_out[j] = seg_turn[seg]
 
 
+# ---------------------------------------------------------------------------- block Chebyshev
+
+#: the relative error the block interpolant's a-priori bound must meet (below round-off)
+CHEB_TOL = 2.0 ** -53
+
+
+# the physics of a node, inlined into _cheb_block: a call with arrays costs numba atomic
+# reference counts on each (several hundred ns a node); inlined, they are pruned
+_moored_inl = numba.njit(cache=True, nogil=True, inline="always")(_moored_from_channels.py_func)
+_wobble_inl = numba.njit(cache=True, nogil=True, inline="always")(_wobble_from_channels.py_func)
+_vectors_inl = numba.njit(cache=True, nogil=True, inline="always")(_vectors_of.py_func)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cheb_block(kb, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift, mean, hm,
+                lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc, smat, sw, sdw,
+                spos, svel, sacc, vb, qe, X):
+    """The exact base physics at the block's Chebyshev nodes: ``X[k]`` = (w_ib_b, f_b, B_b,
+    u_b, q_nb) at ``kb dt + cheb_tau[k]``, the channels from the phasors at sample kb (the
+    block's first) times ``cheb_off[k]`` (``exp(i omega cheb_tau[k])``), the state and vectors
+    by the one-pass kernel's formulas (:func:`_moored_from_channels` or
+    :func:`_wobble_from_channels`, :func:`_vectors_of`), the quaternion of ``mat_nb`` with its
+    sign kept continuous along the block."""
+    nc = camp.shape[0]
+    nch = 6 if bkind == 1 else 3
+    bb = kb // PHASOR_BLOCK - ab0
+    r = kb - (kb // PHASOR_BLOCK) * PHASOR_BLOCK
+    for i in range(nc):
+        P[i, 0] = anchors[bb, i, 0] * steps[r, i, 0] - anchors[bb, i, 1] * steps[r, i, 1]
+        P[i, 1] = anchors[bb, i, 0] * steps[r, i, 1] + anchors[bb, i, 1] * steps[r, i, 0]
+    t_b = kb * dt
+    for k in range(cheb_tau.shape[0]):
+        t = t_b + cheb_tau[k]
+        for c in range(nch):
+            v0 = cdrift[c] * t
+            v1 = cdrift[c]
+            v2 = 0.0
+            for i in range(cstart[c], cstart[c + 1]):
+                pr = P[i, 0]
+                pi = P[i, 1]
+                er = cheb_off[k, i, 0]
+                ei = cheb_off[k, i, 1]
+                sn = pr * ei + pi * er
+                aw = camp[i] * comega[i]
+                v0 += camp[i] * sn
+                v1 += aw * (pr * er - pi * ei)
+                v2 -= aw * comega[i] * sn
+            ch[c, 0] = v0
+            ch[c, 1] = v1
+            ch[c, 2] = v2
+        for c in range(3):
+            sc[c, 0], sc[c, 1] = _sincos(ch[c, 0])
+        if bkind == 1:
+            _moored_inl(ch, sc, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
+        else:
+            _wobble_inl(ch, sc, mean, 0, smat, sw, sdw)
+        if centre_fixed:
+            for a in range(3):
+                for v in range(4):
+                    vb[0, v, a] = smat[0, 0, a] * vn0[v, 0] + smat[0, 1, a] * vn0[v, 1] + smat[0, 2, a] * vn0[v, 2]
+                vb[0, 0, a] += sw[0, a]
+        else:
+            _vectors_inl(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
+        for v in range(4):
+            for a in range(3):
+                X[k, 3 * v + a] = vb[0, v, a]
+        _quat(smat, 0, qe, 0)
+        sg = 1.0
+        if k > 0 and (qe[0, 0] * X[k - 1, 12] + qe[0, 1] * X[k - 1, 13] + qe[0, 2] * X[k - 1, 14]
+                      + qe[0, 3] * X[k - 1, 15]) < 0.0:
+            sg = -1.0
+        for a in range(4):
+            X[k, 12 + a] = sg * qe[0, a]
+
+
+@numba.njit(cache=True, nogil=True)
+def _smooth_block(kb, S, dt, seg, t0s, durs, kinds, prof_idx):
+    """Whether the samples kb .. kb+S-1 lie whole inside segment ``seg`` (the one of sample kb)
+    and it is a stop or a constant-rate turn (no profile phase boundary inside)."""
+    nseg = t0s.shape[0]
+    if t0s[seg] > kb * dt:
+        return False
+    if seg + 1 < nseg and (kb + S) * dt > t0s[seg] + durs[seg]:
+        return False
+    return kinds[seg] == 0 or prof_idx[seg] < 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t, ph_c, prof_idx,
+                prof_dur, prof_angle, X):
+    """The block's node values in b (:func:`_cheb_block`) turned into the integrand in s and the
+    attitude ``q_ns``, in place, for a block inside the stop or constant-rate turn ``seg``:
+    ``w_is_s = mat_s0b R(a, -theta) w_ib_b + mat_s0b a theta'``, ``f_s``, ``B_s`` (the coil's
+    field added in b), ``u_s`` likewise, ``q_ns = q_nb q(a, theta) q_bs0`` (sign continuous)."""
+    a0 = axes[seg, 0]
+    a1 = axes[seg, 1]
+    a2 = axes[seg, 2]
+    turning = kinds[seg] != 0
+    p0 = q_bs0[seg, 0]; p1 = q_bs0[seg, 1]; p2 = q_bs0[seg, 2]; p3 = q_bs0[seg, 3]
+    for k in range(cheb_tau.shape[0]):
+        th, dth = _angle(seg, -1, t_b + cheb_tau[k], t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                         prof_angle)
+        c = 1.0
+        s = 0.0
+        g0 = p0; g1 = p1; g2 = p2; g3 = p3
+        if turning:
+            c = math.cos(th)
+            s = math.sin(th)
+            sh = math.sin(0.5 * th)
+            chh = math.cos(0.5 * th)
+            g0, g1, g2, g3 = _qmul(chh, a0 * sh, a1 * sh, a2 * sh, p0, p1, p2, p3)
+        for v in range(4):
+            x0 = X[k, 3 * v]
+            x1 = X[k, 3 * v + 1]
+            x2 = X[k, 3 * v + 2]
+            if v == 2:
+                x0 += coil_b[seg, 0]
+                x1 += coil_b[seg, 1]
+                x2 += coil_b[seg, 2]
+            if turning:
+                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, c, s)
+                if v == 0:
+                    y0 += a0 * dth
+                    y1 += a1 * dth
+                    y2 += a2 * dth
+            else:
+                y0 = x0
+                y1 = x1
+                y2 = x2
+            for cc in range(3):
+                X[k, 3 * v + cc] = mat_bs0[seg, 0, cc] * y0 + mat_bs0[seg, 1, cc] * y1 + mat_bs0[seg, 2, cc] * y2
+        w0, w1, w2, w3 = _qmul(X[k, 12], X[k, 13], X[k, 14], X[k, 15], g0, g1, g2, g3)
+        if k > 0 and w0 * X[k - 1, 12] + w1 * X[k - 1, 13] + w2 * X[k - 1, 14] + w3 * X[k - 1, 15] < 0.0:
+            w0 = -w0; w1 = -w1; w2 = -w2; w3 = -w3
+        X[k, 12] = w0
+        X[k, 13] = w1
+        X[k, 14] = w2
+        X[k, 15] = w3
+
+
+@numba.njit(cache=True, nogil=True)
+def _bary_row(tau, cheb_tau, bary, row):
+    """``row[k]`` = the k-th Lagrange basis polynomial of the nodes ``cheb_tau`` at ``tau``
+    (the barycentric formula of the second kind, forward stable on Chebyshev points)."""
+    n = cheb_tau.shape[0]
+    hit = -1
+    s = 0.0
+    for k in range(n):
+        d = tau - cheb_tau[k]
+        if d == 0.0:
+            hit = k
+            row[k] = 1.0
+        else:
+            row[k] = bary[k] / d
+            s += row[k]
+    if hit >= 0:
+        for k in range(n):
+            row[k] = 1.0 if k == hit else 0.0
+    else:
+        for k in range(n):
+            row[k] = row[k] / s
+
+
+@numba.njit(cache=True, nogil=True)
+def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
+                ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
+                cheb_tau, bary, w_int, w_gl, w_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0,
+                h0, m0, n0c0, field_n, gl_x, gl_w, integ_out, q_out, lab_out, turn_out):
+    """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
+    (2) from a block Chebyshev interpolant of the base-frame vectors and the base attitude.
+
+    Block b holds the samples ``b S .. b S + S - 1`` (aligned to the run, not to the chunk);
+    the exact physics is evaluated at its N Chebyshev points (:func:`_cheb_block`,
+    ``X`` (N, 16)); then per sample r of the block, from tables made once a run:
+    in a stop the integral of the interpolant over the sample (``w_int[r] @ X``), in a turn the
+    interpolant at the 3 Gauss-Legendre nodes (``w_gl[r, q] @ X``), in a sample cut at a
+    segment or phase boundary the interpolant at each piece's nodes (:func:`_bary_row`),
+    the base attitude at the sample end ``w_end[r] @ X`` (normalised). The gimbal, the pieces
+    and the end attitude are :func:`quadrature_kernel`'s. The block and the degree are chosen
+    so that the interpolant is exact to below round-off (:func:`chebyshev_plan`). Each sample
+    depends only on its block: the result does not depend on chunks or threads."""
+    nseg = t0s.shape[0]
+    nc = camp.shape[0]
+    nn = cheb_tau.shape[0]
+    seg = np.searchsorted(t0s, k0 * dt, side="right") - 1
+    if seg < 0:
+        seg = 0
+    P = np.zeros((max(nc, 1), 2))
+    ch = np.zeros((6, 3))
+    sc = np.zeros((3, 2))
+    smat = np.empty((1, 3, 3))
+    sw = np.empty((1, 3))
+    sdw = np.empty((1, 3))
+    spos = np.zeros((1, 3))
+    svel = np.zeros((1, 3))
+    sacc = np.zeros((1, 3))
+    vb = np.empty((1, 4, 3))
+    qe = np.empty((1, 4))
+    X = np.zeros((nn, 16))
+    row = np.empty(nn)
+    xn = np.empty(12)
+    acc = np.zeros((4, 3))
+    tot = np.zeros((4, 3))
+    nq = gl_x.shape[0]
+    centre_fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
+    vn0 = np.zeros((4, 3))
+    if centre_fixed:
+        for a in range(3):
+            for c in range(3):
+                smat[0, a, c] = 1.0 if a == c else 0.0
+            sw[0, a] = 0.0
+            sdw[0, a] = 0.0
+        _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
+        for v in range(4):
+            for c in range(3):
+                vn0[v, c] = vb[0, v, c]
+    cur = -1
+    smooth = False
+    for j in range(m):
+        k = k0 + j
+        ta = k * dt
+        tb = (k + 1) * dt
+        while seg + 1 < nseg and t0s[seg + 1] <= ta:
+            seg += 1
+        seg_first = seg
+        blk = k // S
+        if blk != cur:
+            cur = blk
+            _cheb_block(blk * S, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift,
+                        mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc,
+                        smat, sw, sdw, spos, svel, sacc, vb, qe, X)
+            # a block inside one stop or constant-rate turn: the whole integrand in s is smooth
+            smooth = _smooth_block(blk * S, S, dt, seg, t0s, durs, kinds, prof_idx)
+            if smooth:
+                _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
+                            ph_c, prof_idx, prof_dur, prof_angle, X)
+        r = k - blk * S
+        if smooth:
+            # the integral of the interpolant over the sample, the attitude at its end
+            for v in range(4):
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                for kk in range(nn):
+                    wk = w_int[r, kk]
+                    s0 += wk * X[kk, 3 * v]
+                    s1 += wk * X[kk, 3 * v + 1]
+                    s2 += wk * X[kk, 3 * v + 2]
+                integ_out[j, v, 0] = s0
+                integ_out[j, v, 1] = s1
+                integ_out[j, v, 2] = s2
+            w0 = 0.0; w1 = 0.0; w2 = 0.0; w3 = 0.0
+            for kk in range(nn):
+                wk = w_end[r, kk]
+                w0 += wk * X[kk, 12]
+                w1 += wk * X[kk, 13]
+                w2 += wk * X[kk, 14]
+                w3 += wk * X[kk, 15]
+            f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
+            if w0 < 0.0:
+                f = -f
+            q_out[j, 0] = w0 * f
+            q_out[j, 1] = w1 * f
+            q_out[j, 2] = w2 * f
+            q_out[j, 3] = w3 * f
+            lab_out[j] = seg_labels[seg]
+            turn_out[j] = seg_turn[seg]
+            continue
+        t_blk = blk * S * dt
+        for v in range(4):
+            for c in range(3):
+                tot[v, c] = 0.0
+        t = ta
+        ph = -1
+        if kinds[seg] != 0 and prof_idx[seg] >= 0:
+            ph = _phase_of(t - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
+        sh_e = 0.0
+        ch_e = 1.0
+        end_done = False
+        while True:
+            t_hi, h, cut_phase = _piece(seg, ph, t, ta, tb, dt, t0s, durs, prof_idx, ph_start, ph_n, ph_t)
+            whole = t == ta and t_hi == tb
+            if h > 0.0:
+                half = 0.5 * h
+                mid = t + half
+                turning = kinds[seg] != 0
+                a0 = axes[seg, 0]
+                a1 = axes[seg, 1]
+                a2 = axes[seg, 2]
+                if whole and not turning:
+                    # a stop: the integral of the interpolant over the sample
+                    for v in range(4):
+                        s0 = 0.0
+                        s1 = 0.0
+                        s2 = 0.0
+                        for kk in range(nn):
+                            wk = w_int[r, kk]
+                            s0 += wk * X[kk, 3 * v]
+                            s1 += wk * X[kk, 3 * v + 1]
+                            s2 += wk * X[kk, 3 * v + 2]
+                        acc[v, 0] = s0
+                        acc[v, 1] = s1
+                        acc[v, 2] = s2
+                    for c in range(3):
+                        acc[2, c] += h * coil_b[seg, c]
+                else:
+                    for v in range(4):
+                        for c in range(3):
+                            acc[v, c] = 0.0
+                    th_r = 0.0
+                    sr = 0.0
+                    cr = 1.0
+                    if turning:
+                        if whole:
+                            th_r, _ = _angle(seg, ph, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                                             prof_angle)
+                            sh_e = math.sin(0.5 * th_r)
+                            ch_e = math.cos(0.5 * th_r)
+                            end_done = True
+                            sr = 2.0 * sh_e * ch_e
+                            cr = (ch_e - sh_e) * (ch_e + sh_e)
+                        else:
+                            th_r, _ = _angle(seg, ph, mid, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                                             prof_angle)
+                            sr = math.sin(th_r)
+                            cr = math.cos(th_r)
+                    for qq in range(nq):
+                        tq = mid + gl_x[qq] * half
+                        wq = gl_w[qq] * half
+                        if whole:
+                            for c in range(12):
+                                xn[c] = 0.0
+                            for kk in range(nn):
+                                wk = w_gl[r, qq, kk]
+                                for c in range(12):
+                                    xn[c] += wk * X[kk, c]
+                        else:
+                            _bary_row(tq - t_blk, cheb_tau, bary, row)
+                            for c in range(12):
+                                xn[c] = 0.0
+                            for kk in range(nn):
+                                wk = row[kk]
+                                for c in range(12):
+                                    xn[c] += wk * X[kk, c]
+                        s = 0.0
+                        cth = 1.0
+                        dth = 0.0
+                        if turning:
+                            th, dth = _angle(seg, ph, tq, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                                             prof_angle)
+                            s, cth = _sincos_near(th, sr, cr, th - th_r)
+                        for v in range(4):
+                            x0 = xn[3 * v]
+                            x1 = xn[3 * v + 1]
+                            x2 = xn[3 * v + 2]
+                            if v == 2:
+                                x0 += coil_b[seg, 0]
+                                x1 += coil_b[seg, 1]
+                                x2 += coil_b[seg, 2]
+                            if turning:
+                                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, cth, s)
+                                if v == 0:
+                                    y0 += a0 * dth
+                                    y1 += a1 * dth
+                                    y2 += a2 * dth
+                            else:
+                                y0 = x0
+                                y1 = x1
+                                y2 = x2
+                            acc[v, 0] += wq * y0
+                            acc[v, 1] += wq * y1
+                            acc[v, 2] += wq * y2
+                for v in range(4):
+                    for c in range(3):
+                        tot[v, c] += mat_bs0[seg, 0, c] * acc[v, 0] + mat_bs0[seg, 1, c] * acc[v, 1] \
+                            + mat_bs0[seg, 2, c] * acc[v, 2]
+            if t_hi >= tb:
+                break
+            t = t_hi
+            seg, ph, past = _next_piece(seg, ph, cut_phase, nseg, kinds, prof_idx, ph_start)
+            if past:
+                break
+        for v in range(4):
+            for c in range(3):
+                integ_out[j, v, c] = tot[v, c]
+        # the base attitude at the sample end from the interpolant, normalised
+        qn0 = 0.0; qn1 = 0.0; qn2 = 0.0; qn3 = 0.0
+        for kk in range(nn):
+            wk = w_end[r, kk]
+            qn0 += wk * X[kk, 12]
+            qn1 += wk * X[kk, 13]
+            qn2 += wk * X[kk, 14]
+            qn3 += wk * X[kk, 15]
+        f = 1.0 / math.sqrt(qn0 * qn0 + qn1 * qn1 + qn2 * qn2 + qn3 * qn3)
+        qn0 *= f; qn1 *= f; qn2 *= f; qn3 *= f
+        p0 = q_bs0[seg, 0]; p1 = q_bs0[seg, 1]; p2 = q_bs0[seg, 2]; p3 = q_bs0[seg, 3]
+        if kinds[seg] != 0:
+            if not end_done:
+                phe = -1
+                if prof_idx[seg] >= 0:
+                    phe = _phase_of(tb - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
+                th, _ = _angle(seg, phe, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle)
+                sh_e = math.sin(0.5 * th)
+                ch_e = math.cos(0.5 * th)
+            p0, p1, p2, p3 = _qmul(ch_e, axes[seg, 0] * sh_e, axes[seg, 1] * sh_e, axes[seg, 2] * sh_e, p0, p1, p2, p3)
+        w0, w1, w2, w3 = _qmul(qn0, qn1, qn2, qn3, p0, p1, p2, p3)
+        if w0 < 0.0:
+            w0 = -w0; w1 = -w1; w2 = -w2; w3 = -w3
+        q_out[j, 0] = w0
+        q_out[j, 1] = w1
+        q_out[j, 2] = w2
+        q_out[j, 3] = w3
+        lab_out[j] = seg_labels[seg] if seg == seg_first else -1
+        turn_out[j] = seg_turn[seg]
+
+
 # ---------------------------------------------------------------------------- the driver
 
 def _halves(gpool, calls):
@@ -926,6 +1343,114 @@ def _channel_tables(base):
     return bkind, amp, omega, phase, start, drift, c(mean, dtype=float), c(hm, dtype=float)
 
 
+def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0):
+    """A-priori bound on the relative error of the degree-n Chebyshev interpolant of the
+    base-frame vectors and base quaternion over a block of half-length ``half`` (s) for the
+    Bernstein ellipse parameter ``rho`` (Trefethen, ATAP Thm 8.2: ``4 M rho^-n / (rho - 1)``
+    for f analytic in the ellipse with ``|f| <= M`` there). On the ellipse
+    ``|Im t| <= y = half (rho - 1/rho) / 2``; a sinusoid ``A sin(w t + p)`` grows by at most
+    ``cosh(w y)``, its imaginary part is at most ``A sinh(w y)``, so the sine and cosine of an
+    angle channel grow by at most ``cosh(Theta_c)``, ``Theta_c = sum A sinh(w y) + |drift| y``
+    (half angles for the quaternion: less). Every component of the vectors is a sum of at
+    most a few terms each the product of at most three attitude factors (sine or cosine of
+    each angle: ``prod_c cosh(Theta_c)``, counted three times over for the rate, lever-arm and
+    Coriolis products) and at most two rates or one acceleration of a channel (each within
+    ``cosh(w_max y)`` of its size on the real line), times smooth functions of latitude and
+    height: ``M <= 16 (prod_c cosh Theta_c)^3 cosh(w_max y)^3`` relative to the vector's size."""
+    rho = np.asarray(rho, dtype=float)
+    y = half * (rho - 1.0 / rho) / 2.0
+    with np.errstate(over="ignore"):
+        theta = [np.sum(amp[start[c]:start[c + 1], None] * np.sinh(np.multiply.outer(omega[start[c]:start[c + 1]], y)),
+                        axis=0) + abs(float(drift[c])) * y for c in range(3)]
+    theta.append(abs(gimbal_rate) * y)
+    w_max = max(float(np.max(omega)) if omega.size else 0.0, abs(gimbal_rate))
+    log_m = math.log(8.0) + 2.0 * sum(_log_cosh(x) for x in theta) + 2.0 * _log_cosh(w_max * y)
+    return np.exp(np.minimum(math.log(4.0) + log_m - n * np.log(rho) - np.log(rho - 1.0), 700.0))
+
+
+def _log_cosh(x):
+    x = np.abs(x)
+    return x + np.log1p(np.exp(-2.0 * x)) - math.log(2.0)
+
+
+#: the cost model of :func:`chebyshev_plan`, ns on the reference machine (bench_kinematics):
+#: one exact node (plus per component), one node of a sample's dot products, and the extra
+#: of a sample in a block that a segment boundary cuts (plus per node)
+_NODE_NS = (500.0, 5.0)
+_DOT_NS = 8.0
+_CUT_NS = (600.0, 18.0)
+
+
+def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40):
+    """The block (samples ``S``) and node count (``N``) of the block Chebyshev interpolant for
+    a base of sinusoids, ``(S, N, bound)``, or None when no block length meets
+    :data:`CHEB_TOL` with at most ``max_nodes`` nodes cheaper than evaluating the physics at
+    every quadrature node. Among block lengths of 0.25 to 8 s, the cheapest by a cost model
+    (exact nodes a sample ``N / S``, the per-sample dot products ``N``, the blocks a segment
+    boundary cuts: ``S / seg_samples`` of them) whose bound (:func:`chebyshev_bound`,
+    minimised over the ellipse) is below the tolerance."""
+    node = _NODE_NS[0] + _NODE_NS[1] * omega.size
+    best = None
+    rhos = np.geomspace(1.5, 200.0, 60)
+    for secs in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+        S = int(round(secs / dt))
+        if S < 1:
+            continue
+        half = 0.5 * S * dt
+        for n in range(4, max_nodes):
+            b = float(np.min(chebyshev_bound(amp, omega, start, drift, half, n, rhos, gimbal_rate)))
+            if b <= CHEB_TOL:
+                N = n + 1
+                cost = node * N / S + _DOT_NS * N + min(1.0, S / seg_samples) * (_CUT_NS[0] + _CUT_NS[1] * N)
+                if best is None or cost < best[0]:
+                    best = (cost, S, N, b)
+                break
+    if best is None or best[0] >= 4.0 * node:
+        return None
+    return best[1], best[2], best[3]
+
+
+def _lagrange_rows(tau, nodes, bary):
+    """Rows of the Lagrange basis of ``nodes`` at the points ``tau`` (barycentric, 2nd kind)."""
+    d = tau[:, None] - nodes[None, :]
+    hit = d == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = bary[None, :] / d
+        r = r / r.sum(axis=1, keepdims=True)
+    rows = np.where(hit.any(axis=1, keepdims=True), hit.astype(float), r)
+    return np.ascontiguousarray(rows)
+
+
+class _ChebTables:
+    """The tables of :func:`cheb_kernel` for a block of ``S`` samples and ``N`` Chebyshev points
+    of the second kind (``tau_k = S dt sin^2(pi k / (2 (N - 1)))`` from the block start): the
+    barycentric weights, the integral of each Lagrange basis polynomial over each sample of the
+    block (Gauss-Legendre of N/2 + 1 points: exact for their degree), their values at each
+    sample's 3 Gauss-Legendre nodes and at each sample end, and the components' phasor
+    offsets ``exp(i omega tau_k)``."""
+
+    def __init__(self, S, N, dt, omega):
+        n = N - 1
+        k = np.arange(N)
+        self.S, self.N = S, N
+        self.tau = np.ascontiguousarray(S * dt * np.sin(0.5 * np.pi * k / n) ** 2)
+        self.tau[-1] = S * dt
+        bary = (-1.0) ** k
+        bary[0] *= 0.5
+        bary[-1] *= 0.5
+        self.bary = np.ascontiguousarray(bary)
+        r = np.arange(S)
+        xg, wg = np.polynomial.legendre.leggauss(N // 2 + 1)
+        tg = ((r[:, None] + 0.5) + 0.5 * xg[None, :]) * dt
+        lg = _lagrange_rows(tg.ravel(), self.tau, bary).reshape(S, len(xg), N)
+        self.w_int = np.ascontiguousarray(np.einsum("g,rgk->rk", 0.5 * dt * wg, lg))
+        t3 = ((r[:, None] + 0.5) + 0.5 * GL_X[None, :]) * dt
+        self.w_gl = np.ascontiguousarray(_lagrange_rows(t3.ravel(), self.tau, bary).reshape(S, 3, N))
+        self.w_end = _lagrange_rows((r + 1.0) * dt, self.tau, bary)
+        ph = np.multiply.outer(self.tau, omega)
+        self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
+
+
 class _Phasors:
     """The phasor tables of :func:`quadrature_kernel` for one run: ``exp(i omega j dt)`` for
     ``j = 0 .. PHASOR_BLOCK`` (``steps``), the Gauss-Legendre node offsets, and the block
@@ -937,22 +1462,35 @@ class _Phasors:
         self.steps = np.ascontiguousarray(np.stack([np.cos(omega * j), np.sin(omega * j)], -1))
         off = (1.0 + GL_X)[:, None] * (0.5 * dt)
         self.offsets = np.ascontiguousarray(np.stack([np.cos(omega * off), np.sin(omega * off)], -1))
-        self.anchors = [np.stack([np.cos(phase), np.sin(phase)], -1)]
+        self.table = np.ascontiguousarray(np.stack([np.cos(phase), np.sin(phase)], -1)[None])
         self.first = 0
 
     def anchors_for(self, b0, b1):
         """Anchors of blocks b0 .. b1 (b0 never decreasing), ``(b1 - b0 + 1, n_components, 2)``."""
-        st = self.steps[PHASOR_BLOCK]
-        while self.first + len(self.anchors) <= b1:
-            a = self.anchors[-1]
-            nxt = np.stack([a[:, 0] * st[:, 0] - a[:, 1] * st[:, 1], a[:, 0] * st[:, 1] + a[:, 1] * st[:, 0]], -1)
-            self.anchors.append(nxt / np.hypot(nxt[:, 0], nxt[:, 1])[:, None])
-        out = np.ascontiguousarray(np.stack(self.anchors[b0 - self.first:b1 - self.first + 1]))
-        drop = b0 - self.first                  # blocks before b0 are done: keep memory bounded
-        if drop > 0:
-            del self.anchors[:drop]
-            self.first = b0
-        return out
+        have = self.first + len(self.table)
+        if have <= b1:
+            # blocks before b0 are done (keep memory bounded); the last one made carries on
+            first = min(max(b0, self.first), have - 1)
+            keep = self.table[first - self.first:]
+            new = np.empty((b1 + 1 - first, self.table.shape[1], 2))
+            new[:len(keep)] = keep
+            _carry_anchors(self.steps[PHASOR_BLOCK], new, len(keep))
+            self.first, self.table = first, new
+        return self.table[b0 - self.first:b1 - self.first + 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _carry_anchors(st, tab, start):
+    """``tab[b] = tab[b - 1] exp(i omega B dt)`` for b >= start, normalised to unit modulus."""
+    for b in range(start, tab.shape[0]):
+        for i in range(tab.shape[1]):
+            a0 = tab[b - 1, i, 0]
+            a1 = tab[b - 1, i, 1]
+            x = a0 * st[i, 0] - a1 * st[i, 1]
+            y = a0 * st[i, 1] + a1 * st[i, 0]
+            h = math.hypot(x, y)
+            tab[b, i, 0] = x / h
+            tab[b, i, 1] = y / h
 
 
 def _base_arrays(base, t, lever):
@@ -986,7 +1524,10 @@ class QuadraturePath:
     ``vecs_b`` the static base's vectors (w_ie, -g, B, unit g direction, in b) and ``mat_nb``
     its attitude (used when ``base`` is None); ``site`` and ``field_n`` the truth of a moving base."""
 
-    def __init__(self, timeline, tabs, base, vecs_b, mat_nb, lever, site, field_n, dt, chunk, threads):
+    def __init__(self, timeline, tabs, base, vecs_b, mat_nb, lever, site, field_n, dt, chunk, threads,
+                 method="auto"):
+        if method not in ("auto", "direct"):
+            raise ValueError(f"method must be 'auto' or 'direct', got {method!r}")
         self.tl, self.base, self.dt = timeline, base, dt
         self.tabs = tabs
         self.kinds = timeline.kind.astype(np.int8)
@@ -1023,6 +1564,15 @@ class QuadraturePath:
             start, drift, mean, hm = np.zeros(7, dtype=np.int64), np.zeros(6), np.eye(3), np.eye(3)
             self.phasors = _Phasors(omega, amp, dt)
         self.ch_args = (amp, omega, start, drift, mean, hm)
+        # a moored ship or a turntable base: the block Chebyshev interpolant where its bound holds
+        self.plan = None
+        if self.channels is not None and method == "auto":
+            const = (self.kinds != 0) & (tabs[0] < 0)
+            rate = float(np.max(np.abs(timeline.rate[const]))) if np.any(const) else 0.0
+            seg_samples = float(np.mean(timeline.duration)) / dt if len(timeline) else np.inf
+            self.plan = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+            if self.plan is not None:
+                self.cheb = _ChebTables(self.plan[0], self.plan[1], dt, omega)
         if not self.fused:
             prof_idx, ph_start, ph_n, ph_t = tabs[:4]
             bnd = [timeline.t0]
@@ -1047,6 +1597,24 @@ class QuadraturePath:
         tl, dt = self.tl, self.dt
         prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
         halves = [(0, m)] if self.gpool is None else [(0, m // 2), (m // 2, m)]
+        if self.plan is not None:
+            S = self.plan[0]
+            ph, cb = self.phasors, self.cheb
+            ab0 = ((k0 // S) * S) // PHASOR_BLOCK
+            anchors = ph.anchors_for(ab0, (k0 + m - 1) // PHASOR_BLOCK)
+            amp, omega, start, drift, mean, hm = self.ch_args
+            if self.gpool is not None:
+                # the halves meet at a block boundary (no block evaluated twice)
+                cut = -(-(k0 + m // 2) // S) * S - k0
+                halves = [(0, cut), (cut, m)] if 0 < cut < m else [(0, m)]
+            _halves(self.gpool, [
+                (cheb_kernel, k0 + a, b - a, dt, tl.t0, tl.duration, self.kinds, tl.rate, self.axes,
+                 self.mat_bs0, self.q_bs0, self.coil, ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle,
+                 self.labels, self.turns, self.bkind, S, ab0, anchors, ph.steps, cb.off, cb.tau, cb.bary,
+                 cb.w_int, cb.w_gl, cb.w_end, amp, omega, start, drift, mean, hm, self.lever, *self.geo,
+                 GL_X, GL_W, integ[a:b], q[a:b], lab[a:b], turn[a:b])
+                for a, b in halves if b > a])
+            return
         if self.fused:
             ph = self.phasors
             anchors = ph.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK)

@@ -292,3 +292,72 @@ def test_navigator_track_equals_the_truth_track():
         p, v = mot.imu_position(t[:5000])
         tr = mot.imu_track(t[:5000])
         assert np.abs(p - tr["pos_n"]).max() < 1e-14 and np.abs(v - tr["vel_n"]).max() < 1e-14
+
+
+def _ideal(sc, tl, base, k0, m, method, threads=1):
+    from rins_cal.kinematics import QuadraturePath
+    from rins_cal.simulate import _phase_tables
+
+    site, field, mat_nb = sc.site, np.array([2e-5, 3e-5, -4e-5]), sc.mat_nb
+    g = site.g_n
+    vecs = np.stack([mat_nb.T @ site.w_ie_n, -mat_nb.T @ g, mat_nb.T @ field, mat_nb.T @ (g / np.linalg.norm(g))])
+    qp = QuadraturePath(tl, _phase_tables(tl), base, vecs, mat_nb, base.lever_b, site, field, sc.dt, m, threads,
+                        method=method)
+    out = np.empty((m, 4, 3)), np.empty((m, 4)), np.empty(m, np.int8), np.empty(m, np.int16)
+    qp.ideal(k0, m, *out)
+    qp.close()
+    return qp.plan, out
+
+
+@pytest.mark.parametrize("which", ["moored, constant-rate turns", "moored, ramped turns", "sea state",
+                                   "turntable base"])
+def test_block_chebyshev_equals_the_direct_kernel(which):
+    """The block Chebyshev path (rins_cal.kinematics.cheb_kernel: the exact physics at the
+    Chebyshev points of blocks of 0.5 to 1 s, the integrals and the attitude from the interpolant)
+    against the direct kernel (the physics at every Gauss-Legendre node and sample end),
+    6000 samples from 300 s into the run: every integral (w, f, B, u) to 2e-15 of its size in
+    the stops; in the turns to 1e-14, the two paths' different roundings of the time (the turn
+    angle rate x t carries 6e-14 s x rate of rounding at 300 s); the labels equal."""
+    from rins_cal.kinematics import CHEB_TOL
+    from rins_cal.turntable import Turntable, TurntableBase
+
+    sc = load_scenario("jo2023").with_(rate_hz=100.0)
+    tt = None
+    if which == "turntable base":
+        # bench_kinematics' wobble plus a lever arm (at a few Hz the direct kernel's 3-point rule
+        # itself is off by (w dt)^6 / 2e6 of the wobble's rate: 2e-11 at 3 Hz, 100 Hz)
+        mot = TurntableBase(mat_nb0=sc.mat_nb, drift=np.array([2.0, -1.0, 0.5]) * units.ARCSEC / 3600,
+                            amp=np.array([[3.0, 1.0], [2.0, 0.5], [1.0, 0.2]]) * units.ARCSEC,
+                            freq=[[0.2, 0.5], [0.35, 0.45], [0.5, 0.0]], phase=[[0.1, 1.0], [0.2, 2.0], [0.3, 0.5]],
+                            lever_b=[0.1, -0.2, 0.3])
+    else:
+        mot = (load_motion("sea-state-4") if which == "sea state" else _motion()).with_mean(sc.mat_nb)
+    if which != "moored, constant-rate turns":
+        tt = Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC)
+    k0, m = 30000, 6000
+    tl = sc.scheme.timeline((k0 + m + 1) * sc.dt, turntable=tt)
+    plan, a = _ideal(sc, tl, mot, k0, m, "auto")
+    _, b = _ideal(sc, tl, mot, k0, m, "direct")
+    assert plan is not None and plan[2] <= CHEB_TOL
+    stop = (tl.kind == 0)[np.searchsorted(tl.t0, (k0 + np.arange(m)) * sc.dt, side="right") - 1]
+    for v in range(4):
+        scale = np.abs(b[0][:, v]).max()
+        d = np.abs(a[0][:, v] - b[0][:, v]).max(axis=1)
+        assert d[stop].max() <= 2e-15 * scale, (v, d[stop].max() / scale)
+        assert d.max() <= 1e-14 * scale, (v, d.max() / scale)
+    assert np.abs(a[1] - b[1]).max() < 1e-14
+    assert np.all(a[1][:, 0] >= 0) and np.abs(np.linalg.norm(a[1], axis=1) - 1).max() < 1e-15
+    assert np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
+
+
+def test_block_chebyshev_plan_falls_back_when_the_bound_fails():
+    """A base too fast for the sample rate (a 4 Hz wobble sampled at 10 Hz) has no block
+    length whose bound holds: the direct kernel runs; a slow one at 100 Hz gets a plan."""
+    from rins_cal.kinematics import _channel_tables, chebyshev_plan
+    from rins_cal.turntable import TurntableBase
+
+    fast = TurntableBase(amp=[1e-3, 1e-3, 1e-3], freq=[4.0, 4.0, 4.0])
+    _, amp, omega, _, start, drift, _, _ = _channel_tables(fast)
+    assert chebyshev_plan(amp, omega, start, drift, 0.1) is None
+    _, amp, omega, _, start, drift, _, _ = _channel_tables(_motion())
+    assert chebyshev_plan(amp, omega, start, drift, 0.01) is not None
