@@ -959,18 +959,6 @@ def _cheb_block(kb, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega
 
 
 @numba.njit(cache=True, nogil=True)
-def _smooth_block(kb, S, dt, seg, t0s, durs, kinds, prof_idx):
-    """Whether the samples kb .. kb+S-1 lie whole inside segment ``seg`` (the one of sample kb)
-    and it is a stop or a constant-rate turn (no profile phase boundary inside)."""
-    nseg = t0s.shape[0]
-    if t0s[seg] > kb * dt:
-        return False
-    if seg + 1 < nseg and (kb + S) * dt > t0s[seg] + durs[seg]:
-        return False
-    return kinds[seg] == 0 or prof_idx[seg] < 0
-
-
-@numba.njit(cache=True, nogil=True)
 def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t, ph_c, prof_idx,
                 prof_dur, prof_angle, X):
     """The block's node values in b (:func:`_cheb_block`) turned into the integrand in s and the
@@ -1082,6 +1070,11 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     vb = np.empty((1, 4, 3))
     qe = np.empty((1, 4))
     X = np.zeros((nn, 16))
+    Xs = np.zeros((nn, 16))
+    XI = np.zeros((nn, 12))
+    XQ = np.zeros((nn, 4))
+    YI = np.zeros((S, 12))
+    YQ = np.zeros((S, 4))
     row = np.empty(nn)
     xn = np.empty(12)
     acc = np.zeros((4, 3))
@@ -1100,7 +1093,7 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
             for c in range(3):
                 vn0[v, c] = vb[0, v, c]
     cur = -1
-    smooth = False
+    sseg = -1
     for j in range(m):
         k = k0 + j
         ta = k * dt
@@ -1114,33 +1107,34 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
             _cheb_block(blk * S, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift,
                         mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc,
                         smat, sw, sdw, spos, svel, sacc, vb, qe, X)
-            # a block inside one stop or constant-rate turn: the whole integrand in s is smooth
-            smooth = _smooth_block(blk * S, S, dt, seg, t0s, durs, kinds, prof_idx)
-            if smooth:
-                _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
-                            ph_c, prof_idx, prof_dur, prof_angle, X)
+            sseg = -1
         r = k - blk * S
+        # a whole sample inside a stop or a constant-rate turn: the integrand in s is smooth
+        # over the block (the turn's angle rate x t continued beyond the segment)
+        smooth = (kinds[seg] == 0 or prof_idx[seg] < 0) and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg])
+        if smooth and sseg != seg:
+            sseg = seg
+            for kk in range(nn):
+                for c in range(16):
+                    Xs[kk, c] = X[kk, c]
+            _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
+                        ph_c, prof_idx, prof_dur, prof_angle, Xs)
+            # the whole block's integrals and end attitudes at once (BLAS: the same shapes every
+            # block and segment, so the same bits whatever the chunks)
+            for kk in range(nn):
+                for c in range(12):
+                    XI[kk, c] = Xs[kk, c]
+                for c in range(4):
+                    XQ[kk, c] = Xs[kk, 12 + c]
+            YI = np.dot(w_int, XI)
+            YQ = np.dot(w_end, XQ)
         if smooth:
             # the integral of the interpolant over the sample, the attitude at its end
             for v in range(4):
-                s0 = 0.0
-                s1 = 0.0
-                s2 = 0.0
-                for kk in range(nn):
-                    wk = w_int[r, kk]
-                    s0 += wk * X[kk, 3 * v]
-                    s1 += wk * X[kk, 3 * v + 1]
-                    s2 += wk * X[kk, 3 * v + 2]
-                integ_out[j, v, 0] = s0
-                integ_out[j, v, 1] = s1
-                integ_out[j, v, 2] = s2
-            w0 = 0.0; w1 = 0.0; w2 = 0.0; w3 = 0.0
-            for kk in range(nn):
-                wk = w_end[r, kk]
-                w0 += wk * X[kk, 12]
-                w1 += wk * X[kk, 13]
-                w2 += wk * X[kk, 14]
-                w3 += wk * X[kk, 15]
+                integ_out[j, v, 0] = YI[r, 3 * v]
+                integ_out[j, v, 1] = YI[r, 3 * v + 1]
+                integ_out[j, v, 2] = YI[r, 3 * v + 2]
+            w0 = YQ[r, 0]; w1 = YQ[r, 1]; w2 = YQ[r, 2]; w3 = YQ[r, 3]
             f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
             if w0 < 0.0:
                 f = -f
@@ -1593,6 +1587,23 @@ class QuadraturePath:
                            np.empty((cap, 4, 3)))
         return self.arrays
 
+    def _cheb_tabs(self):
+        """The read-only arrays of :func:`cheb_kernel`, one copy for each thread: numba counts
+        references to the arrays a kernel passes to its helpers with atomic operations, and on
+        arrays both threads share those cost more than the arithmetic."""
+        if getattr(self, "_tabs", None) is None:
+            tl, cb = self.tl, self.cheb
+            prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
+            amp, omega, start, drift, mean, hm = self.ch_args
+            timeline = (tl.t0, tl.duration, self.kinds, tl.rate, self.axes, self.mat_bs0, self.q_bs0, self.coil,
+                        ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle, self.labels, self.turns)
+            tables = (self.phasors.steps, cb.off, cb.tau, cb.bary, cb.w_int, cb.w_gl, cb.w_end, amp, omega, start,
+                      drift, mean, hm, self.lever)
+            rest = (self.geo[6], GL_X, GL_W)
+            self._tabs = [tuple(tuple(np.ascontiguousarray(x).copy() for x in grp) for grp in (timeline, tables, rest))
+                          for _ in range(2)]
+        return self._tabs
+
     def ideal(self, k0, m, integ, q, lab, turn):
         tl, dt = self.tl, self.dt
         prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
@@ -1607,13 +1618,12 @@ class QuadraturePath:
                 # the halves meet at a block boundary (no block evaluated twice)
                 cut = -(-(k0 + m // 2) // S) * S - k0
                 halves = [(0, cut), (cut, m)] if 0 < cut < m else [(0, m)]
+            tabs = self._cheb_tabs()
             _halves(self.gpool, [
-                (cheb_kernel, k0 + a, b - a, dt, tl.t0, tl.duration, self.kinds, tl.rate, self.axes,
-                 self.mat_bs0, self.q_bs0, self.coil, ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle,
-                 self.labels, self.turns, self.bkind, S, ab0, anchors, ph.steps, cb.off, cb.tau, cb.bary,
-                 cb.w_int, cb.w_gl, cb.w_end, amp, omega, start, drift, mean, hm, self.lever, *self.geo,
-                 GL_X, GL_W, integ[a:b], q[a:b], lab[a:b], turn[a:b])
-                for a, b in halves if b > a])
+                (cheb_kernel, k0 + a, b - a, dt, *tabs[i][0], self.bkind, S, ab0,
+                 anchors if i == len(halves) - 1 else anchors.copy(), *tabs[i][1], *self.geo[:6], *tabs[i][2],
+                 integ[a:b], q[a:b], lab[a:b], turn[a:b])
+                for i, (a, b) in enumerate(halves) if b > a])
             return
         if self.fused:
             ph = self.phasors
