@@ -2,9 +2,12 @@
 
     PYTHONPATH=. python benchmarks/bench_kinematics.py [--hours 1] [--repeat 3] [--threads 2]
 
-The quadrature path integrates the angular rate and specific force along each sample by
-3-point Gauss-Legendre (rins_cal.kinematics.quadrature_kernel: base state, base-frame
-vectors, gimbal rotation and end attitude in one pass a sample). It is timed on:
+The quadrature path integrates the angular rate and specific force along each sample. On a
+static base by 3-point Gauss-Legendre (rins_cal.kinematics.quadrature_kernel); on a moored
+ship or a turntable base from a block Chebyshev interpolant of the exact physics
+(rins_cal.kinematics.cheb_kernel: the physics at the Chebyshev points of blocks of 1-2 s,
+the sample integrals and end attitudes from the interpolant), the direct kernel (the physics
+at every Gauss-Legendre node and sample end) its reference in the same run. It is timed on:
 
 * (r) the paper's static base with ramped jerk-limited turns and a non-orthogonal inner
   axis (3 deg/s^2, 6 deg/s^3, 5 arcsec);
@@ -16,8 +19,9 @@ vectors, gimbal rotation and end attitude in one pass a sample). It is timed on:
 each with the jo2023 errors plus accelerometer white noise (the errors kernel and its 6
 normal draws a sample are part of the figure) and, to isolate the kinematics, without
 errors. The reference in the same run is the closed-form path (static base, constant-rate
-turns) with the same errors. The row "kernel" is the quadrature kernel alone on one thread
-(``QuadraturePath.ideal``), in ns a sample. The data do not depend on ``--threads``.
+turns) with the same errors. The column "kernel" is the path's kernel alone on one thread
+(``QuadraturePath.ideal``), in ns a sample; "direct kernel" the same with
+``method="direct"`` (the physics at every node). The data do not depend on ``--threads``.
 """
 from __future__ import annotations
 
@@ -64,28 +68,37 @@ def main(argv=None):
     print(f"quadrature path: {args.hours:g} h at {sc.rate_hz:g} Hz = {n} samples, jo2023 16-position scheme, "
           f"best of {args.repeat}, {th} thread(s); load average at the start "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
-    print("| case | errors | samples/s (wall) | samples/s (CPU) | wall | x closed form | kernel, 1 thread |")
-    print("|---|---|---|---|---|---|---|")
+    print("| case | errors | samples/s (wall) | samples/s (CPU) | wall | x closed form | kernel, 1 thread | "
+          "direct kernel |")
+    print("|---|---|---|---|---|---|---|---|")
     run(errs, d=60.0)
     ref = best_of(lambda: run(errs), args.repeat)
     print(f"| reference: closed form (static base, constant-rate turns) | jo2023 + VRW | {n / ref.wall / 1e6:.2f} M | "
-          f"{n / ref.cpu / 1e6:.2f} M | {ref.wall:.3f} s | 1 | |")
+          f"{n / ref.cpu / 1e6:.2f} M | {ref.wall:.3f} s | 1 | | |")
+    moored = {}
     for label, tt, base in cases:
         tl = sc.scheme.timeline(duration, turntable=tt)
         for name, e in (("jo2023 + VRW", errs), ("none", SensorErrors())):
             run(e, tt, base, 60.0)
             t = best_of(lambda: run(e, tt, base), args.repeat)
-            ker = ""
+            ker = direct = ""
             if name == "none":
                 ker = f"{_kernel_ns(sc, tl, base, field, args.repeat):.0f} ns"
+                if base is not None:
+                    direct = f"{_kernel_ns(sc, tl, base, field, args.repeat, 'direct', chunks=1):.0f} ns"
+            if label.startswith("(m)"):
+                moored[name] = n / t.wall
             print(f"| {label} | {name} | {n / t.wall / 1e6:.2f} M | {n / t.cpu / 1e6:.2f} M | {t.wall:.3f} s | "
-                  f"{t.wall / ref.wall:.2f} | {ker} |")
-    print(f"target (issues 8, 11): 5 M samples/s; load average at the end "
+                  f"{t.wall / ref.wall:.2f} | {ker} | {direct} |")
+    w = moored["jo2023 + VRW"]
+    print(f"target (issue 11): the moored ship (m) with the jo2023 errors at 5 M samples/s wall: "
+          f"{'met' if w >= 5e6 else 'NOT met'} ({w / 1e6:.2f} M); load average at the end "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
-def _kernel_ns(sc, tl, base, field, repeat, m=1 << 16):
-    """CPU time of the quadrature kernel alone on one thread, ns a sample, over 4 chunks."""
+def _kernel_ns(sc, tl, base, field, repeat, method="auto", m=1 << 16, chunks=4):
+    """CPU time of the quadrature kernel alone on one thread, ns a sample, over ``chunks``
+    chunks (the first chunk, which makes the path's tables, included)."""
     site = sc.site
     if base is not None and hasattr(base, "with_mean"):
         base = base.with_mean(sc.mat_nb)
@@ -97,12 +110,13 @@ def _kernel_ns(sc, tl, base, field, repeat, m=1 << 16):
     lab, turn = np.empty(m, np.int8), np.empty(m, np.int16)
     best = float("inf")
     for _ in range(max(1, repeat)):
-        qp = QuadraturePath(tl, _phase_tables(tl), base, vecs, mat_nb, lever, site, field, sc.dt, m, 1)
         t0 = time.thread_time()
-        for k0 in range(0, 4 * m, m):
+        qp = QuadraturePath(tl, _phase_tables(tl), base, vecs, mat_nb, lever, site, field, sc.dt, m, 1,
+                            method=method)
+        for k0 in range(0, chunks * m, m):
             qp.ideal(k0, m, integ, q, lab, turn)
         best = min(best, time.thread_time() - t0)
-    return best / (4 * m) * 1e9
+    return best / (chunks * m) * 1e9
 
 
 if __name__ == "__main__":

@@ -33,8 +33,28 @@ integrand, 1e-24 for 6 deg/s at 100 Hz, below 1e-21 m/s for a ship rolling 5 deg
 (checked against ``solve_ivp`` and 20-point Gauss-Legendre at 20 Hz to 1e-15,
 ``tests/test_turntable.py``). The attitude at the end of each interval is the exact one.
 
-Kernels. A static base, a moored ship (:class:`rins_cal.moored.MooredMotion`) and a turntable
-base (:class:`rins_cal.turntable.TurntableBase`) take :func:`quadrature_kernel`: one pass a
+Kernels. A moored ship (:class:`rins_cal.moored.MooredMotion`) and a turntable base
+(:class:`rins_cal.turntable.TurntableBase`) take :func:`cheb_kernel`, the block Chebyshev
+path. The base-frame vectors ``x_b(t) = (w_ib_b, f_b, B_b, u_b)`` and the base attitude depend
+on the base motion only, and are entire functions of time whose spectrum is the waves'
+frequencies and their combinations: on blocks of S samples (aligned to the run, not to the
+chunks) the exact physics above is evaluated at N Chebyshev points of the second kind
+(:func:`_cheb_block`, the channels by the block phasors below), and a sample's integrals and
+end attitude come from the degree N-1 interpolant. Inside a stop or a constant-rate turn the
+whole integrand in s (the gimbal applied at the N points, :func:`_to_s_frame`) is interpolated:
+the block's integrals and attitudes are two fixed matrix products (the integrals of the
+Lagrange basis over each sample, its values at each sample end: two BLAS products of the same
+shape every block); a sample a segment or phase boundary cuts, or one in a ramped turn, takes
+the pieces and the 3-point rule above with the interpolant's values at the nodes. The block
+and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
+an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
+the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too fast for it
+at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.1 points a
+sample instead of 4.3; against the direct kernel 1e-15 of the integrals' size in the stops,
+1e-14 in the turns (the two paths' roundings of the time in the turn angle), the attitudes
+to 1e-14 (``tests/test_moored.py``).
+
+A static base (and ``method="direct"``) takes :func:`quadrature_kernel`: one pass a
 sample, the base state at each node by block phasors (no sine per sinusoid and node), its
 base-frame vectors, the gimbal rotation and the end attitude computed where they are used,
 nothing stored per node. Any other base motion takes the node arrays: :func:`nodes_kernel`
@@ -52,6 +72,7 @@ compiles in about 30 s CPU instead of 45 (cold cache), for the same numbers.
 """
 from __future__ import annotations
 
+import functools
 import math
 from concurrent.futures import ThreadPoolExecutor
 
@@ -459,28 +480,59 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
                   dth_out, dv_out):
     """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
     over the interval) and the white noise (three draws a sample of each generator, in axis
-    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order."""
-    tmp = np.zeros(3)
+    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order. The
+    matrices and the lag's state are held in scalars through the loop (the arrays written
+    could alias them for the compiler)."""
+    g00 = gm[0, 0]; g01 = gm[0, 1]; g02 = gm[0, 2]
+    g10 = gm[1, 0]; g11 = gm[1, 1]; g12 = gm[1, 2]
+    g20 = gm[2, 0]; g21 = gm[2, 1]; g22 = gm[2, 2]
+    s00 = sm_b[0, 0]; s01 = sm_b[0, 1]; s02 = sm_b[0, 2]
+    s10 = sm_b[1, 0]; s11 = sm_b[1, 1]; s12 = sm_b[1, 2]
+    s20 = sm_b[2, 0]; s21 = sm_b[2, 1]; s22 = sm_b[2, 2]
+    h00 = gth[0, 0]; h01 = gth[0, 1]; h02 = gth[0, 2]
+    h10 = gth[1, 0]; h11 = gth[1, 1]; h12 = gth[1, 2]
+    h20 = gth[2, 0]; h21 = gth[2, 1]; h22 = gth[2, 2]
+    a00 = am[0, 0]; a01 = am[0, 1]; a02 = am[0, 2]
+    a10 = am[1, 0]; a11 = am[1, 1]; a12 = am[1, 2]
+    a20 = am[2, 0]; a21 = am[2, 1]; a22 = am[2, 2]
+    bg0 = bg[0] * dt; bg1 = bg[1] * dt; bg2 = bg[2] * dt
+    ba0 = ba[0] * dt; ba1 = ba[1] * dt; ba2 = ba[2] * dt
+    ts0 = tau_state[0]; ts1 = tau_state[1]; ts2 = tau_state[2]
+    lag = tau_c > 0.0
+    omd = 1.0 - decay
     for j in range(m):
-        if tau_c > 0.0:
-            for c in range(3):
-                u = integ[j, 3, c] / dt
-                tau0 = tau_state[c]
-                tmp[c] = u * dt + (tau0 - u) * (1.0 - decay) * tau_c
-                tau_state[c] = u + (tau0 - u) * decay
+        u0 = integ[j, 3, 0]
+        u1 = integ[j, 3, 1]
+        u2 = integ[j, 3, 2]
+        if lag:
+            u0 = u0 / dt
+            u1 = u1 / dt
+            u2 = u2 / dt
+            t0 = u0 * dt + (ts0 - u0) * omd * tau_c
+            t1 = u1 * dt + (ts1 - u1) * omd * tau_c
+            t2 = u2 * dt + (ts2 - u2) * omd * tau_c
+            ts0 = u0 + (ts0 - u0) * decay
+            ts1 = u1 + (ts1 - u1) * decay
+            ts2 = u2 + (ts2 - u2) * decay
         else:
-            for c in range(3):
-                tmp[c] = integ[j, 3, c]
-        w0 = integ[j, 0, 0]
-        w1 = integ[j, 0, 1]
-        w2 = integ[j, 0, 2]
-        for c in range(3):
-            dth_out[j, c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
-                             + sm_b[c, 0] * integ[j, 2, 0] + sm_b[c, 1] * integ[j, 2, 1] + sm_b[c, 2] * integ[j, 2, 2]
-                             + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                             + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-            dv_out[j, c] = (am[c, 0] * integ[j, 1, 0] + am[c, 1] * integ[j, 1, 1] + am[c, 2] * integ[j, 1, 2]
-                            + ba[c] * dt + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+            t0 = u0
+            t1 = u1
+            t2 = u2
+        w0 = integ[j, 0, 0]; w1 = integ[j, 0, 1]; w2 = integ[j, 0, 2]
+        f0 = integ[j, 1, 0]; f1 = integ[j, 1, 1]; f2 = integ[j, 1, 2]
+        b0 = integ[j, 2, 0]; b1 = integ[j, 2, 1]; b2 = integ[j, 2, 2]
+        dth_out[j, 0] = (g00 * w0 + g01 * w1 + g02 * w2 + bg0 + s00 * b0 + s01 * b1 + s02 * b2
+                         + h00 * t0 + h01 * t1 + h02 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+        dv_out[j, 0] = (a00 * f0 + a01 * f1 + a02 * f2 + ba0 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+        dth_out[j, 1] = (g10 * w0 + g11 * w1 + g12 * w2 + bg1 + s10 * b0 + s11 * b1 + s12 * b2
+                         + h10 * t0 + h11 * t1 + h12 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+        dv_out[j, 1] = (a10 * f0 + a11 * f1 + a12 * f2 + ba1 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+        dth_out[j, 2] = (g20 * w0 + g21 * w1 + g22 * w2 + bg2 + s20 * b0 + s21 * b1 + s22 * b2
+                         + h20 * t0 + h21 * t1 + h22 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+        dv_out[j, 2] = (a20 * f0 + a21 * f1 + a22 * f2 + ba2 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+    tau_state[0] = ts0
+    tau_state[1] = ts1
+    tau_state[2] = ts2
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -1368,11 +1420,11 @@ def _log_cosh(x):
 
 
 #: the cost model of :func:`chebyshev_plan`, ns on the reference machine (bench_kinematics):
-#: one exact node (plus per component), one node of a sample's dot products, and the extra
-#: of a sample in a block that a segment boundary cuts (plus per node)
+#: one exact node (plus per component), one node of a sample's products (BLAS), and the
+#: sample a segment boundary cuts (the node path)
 _NODE_NS = (500.0, 5.0)
-_DOT_NS = 8.0
-_CUT_NS = (600.0, 18.0)
+_DOT_NS = 3.0
+_CUT_NS = 1500.0
 
 
 def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40):
@@ -1380,25 +1432,27 @@ def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np
     a base of sinusoids, ``(S, N, bound)``, or None when no block length meets
     :data:`CHEB_TOL` with at most ``max_nodes`` nodes cheaper than evaluating the physics at
     every quadrature node. Among block lengths of 0.25 to 8 s, the cheapest by a cost model
-    (exact nodes a sample ``N / S``, the per-sample dot products ``N``, the blocks a segment
-    boundary cuts: ``S / seg_samples`` of them) whose bound (:func:`chebyshev_bound`,
+    (exact nodes a sample ``N / S``, the per-sample products ``N``, at each segment boundary
+    a cut sample and a block's products more) whose bound (:func:`chebyshev_bound`,
     minimised over the ellipse) is below the tolerance."""
     node = _NODE_NS[0] + _NODE_NS[1] * omega.size
     best = None
     rhos = np.geomspace(1.5, 200.0, 60)
+    ns = np.arange(4, max_nodes)
     for secs in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
         S = int(round(secs / dt))
         if S < 1:
             continue
-        half = 0.5 * S * dt
-        for n in range(4, max_nodes):
-            b = float(np.min(chebyshev_bound(amp, omega, start, drift, half, n, rhos, gimbal_rate)))
-            if b <= CHEB_TOL:
-                N = n + 1
-                cost = node * N / S + _DOT_NS * N + min(1.0, S / seg_samples) * (_CUT_NS[0] + _CUT_NS[1] * N)
-                if best is None or cost < best[0]:
-                    best = (cost, S, N, b)
-                break
+        # the bound for every degree n and ellipse rho at once (chebyshev_bound is linear in n in logs)
+        b1 = chebyshev_bound(amp, omega, start, drift, 0.5 * S * dt, 0, rhos, gimbal_rate)
+        with np.errstate(divide="ignore", over="ignore"):
+            b = np.min(np.log(b1)[None, :] - ns[:, None] * np.log(rhos)[None, :], axis=1)
+        ok = np.flatnonzero(b <= math.log(CHEB_TOL))
+        if ok.size:
+            N = int(ns[ok[0]]) + 1
+            cost = node * N / S + _DOT_NS * N + (_CUT_NS + _DOT_NS * N * S) / seg_samples
+            if best is None or cost < best[0]:
+                best = (cost, S, N, float(np.exp(b[ok[0]])))
     if best is None or best[0] >= 4.0 * node:
         return None
     return best[1], best[2], best[3]
@@ -1413,6 +1467,12 @@ def _lagrange_rows(tau, nodes, bary):
         r = r / r.sum(axis=1, keepdims=True)
     rows = np.where(hit.any(axis=1, keepdims=True), hit.astype(float), r)
     return np.ascontiguousarray(rows)
+
+
+@functools.lru_cache(maxsize=None)
+def _legendre_rule(n):
+    """Gauss-Legendre nodes and weights of n points (numpy's, once a process)."""
+    return np.polynomial.legendre.leggauss(n)
 
 
 class _ChebTables:
@@ -1434,7 +1494,7 @@ class _ChebTables:
         bary[-1] *= 0.5
         self.bary = np.ascontiguousarray(bary)
         r = np.arange(S)
-        xg, wg = np.polynomial.legendre.leggauss(N // 2 + 1)
+        xg, wg = _legendre_rule(N // 2 + 1)
         tg = ((r[:, None] + 0.5) + 0.5 * xg[None, :]) * dt
         lg = _lagrange_rows(tg.ravel(), self.tau, bary).reshape(S, len(xg), N)
         self.w_int = np.ascontiguousarray(np.einsum("g,rgk->rk", 0.5 * dt * wg, lg))
