@@ -1568,7 +1568,9 @@ def _base_arrays(base, t, lever):
 class QuadraturePath:
     """The simulator's general path for one run: ``ideal(k0, m, integ, q, lab, turn)`` fills the
     ideal integrals, end attitudes, labels and turn numbers of samples k0 .. k0+m-1 (chunks in
-    order). A static base, a moored ship and a turntable base take the one-pass
+    order). A moored ship and a turntable base take the block Chebyshev :func:`cheb_kernel`
+    where its bound holds (``plan``: block samples, points, bound; None otherwise or with
+    ``method="direct"``); a static base, and those, else the one-pass
     :func:`quadrature_kernel`; any other :class:`rins_cal.motion.BaseMotion` the node arrays
     (:func:`nodes_kernel`, its ``state`` at the nodes, :func:`base_vectors_kernel`,
     :func:`ideal_kernel`). ``threads`` 2: each chunk in two halves on two threads (the
@@ -1664,26 +1666,48 @@ class QuadraturePath:
                           for _ in range(2)]
         return self._tabs
 
+    def start(self, k0, m, integ, q, lab, turn, share=0.5):
+        """:meth:`ideal` in two steps: the first ``share`` of the samples (at a block boundary)
+        starts on the second thread now; the returned ``finish()`` computes the rest on the
+        calling thread and waits for both. Between the two the caller may do other work (the
+        previous chunk's sensor errors): the ideal increments then overlap it. The same data
+        as :meth:`ideal` for any ``share``. Without a second thread, or off the block Chebyshev
+        path, ``finish()`` does all of it."""
+        if self.plan is None or self.gpool is None:
+            return lambda: self.ideal(k0, m, integ, q, lab, turn)
+        calls = self._cheb_calls(k0, m, integ, q, lab, turn, share)
+        futs = [self.gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+
+        def finish():
+            fn, *a = calls[-1]
+            fn(*a)
+            for f in futs:
+                f.result()
+        return finish
+
+    def _cheb_calls(self, k0, m, integ, q, lab, turn, share):
+        """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at a block
+        boundary near ``share`` of them (no block evaluated twice) with a second thread, else one."""
+        dt, S = self.dt, self.plan[0]
+        ab0 = ((k0 // S) * S) // PHASOR_BLOCK
+        anchors = self.phasors.anchors_for(ab0, (k0 + m - 1) // PHASOR_BLOCK)
+        parts = [(0, m)]
+        if self.gpool is not None:
+            cut = -(-(k0 + int(m * share)) // S) * S - k0
+            if 0 < cut < m:
+                parts = [(0, cut), (cut, m)]
+        tabs = self._cheb_tabs()
+        return [(cheb_kernel, k0 + a, b - a, dt, *tabs[i][0], self.bkind, S, ab0,
+                 anchors if i == len(parts) - 1 else anchors.copy(), *tabs[i][1], *self.geo[:6], *tabs[i][2],
+                 integ[a:b], q[a:b], lab[a:b], turn[a:b])
+                for i, (a, b) in enumerate(parts)]
+
     def ideal(self, k0, m, integ, q, lab, turn):
         tl, dt = self.tl, self.dt
         prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
         halves = [(0, m)] if self.gpool is None else [(0, m // 2), (m // 2, m)]
         if self.plan is not None:
-            S = self.plan[0]
-            ph, cb = self.phasors, self.cheb
-            ab0 = ((k0 // S) * S) // PHASOR_BLOCK
-            anchors = ph.anchors_for(ab0, (k0 + m - 1) // PHASOR_BLOCK)
-            amp, omega, start, drift, mean, hm = self.ch_args
-            if self.gpool is not None:
-                # the halves meet at a block boundary (no block evaluated twice)
-                cut = -(-(k0 + m // 2) // S) * S - k0
-                halves = [(0, cut), (cut, m)] if 0 < cut < m else [(0, m)]
-            tabs = self._cheb_tabs()
-            _halves(self.gpool, [
-                (cheb_kernel, k0 + a, b - a, dt, *tabs[i][0], self.bkind, S, ab0,
-                 anchors if i == len(halves) - 1 else anchors.copy(), *tabs[i][1], *self.geo[:6], *tabs[i][2],
-                 integ[a:b], q[a:b], lab[a:b], turn[a:b])
-                for i, (a, b) in enumerate(halves) if b > a])
+            _halves(self.gpool, self._cheb_calls(k0, m, integ, q, lab, turn, 0.5))
             return
         if self.fused:
             ph = self.phasors

@@ -313,7 +313,7 @@ def _ideal(sc, tl, base, k0, m, method, threads=1):
                                    "turntable base"])
 def test_block_chebyshev_equals_the_direct_kernel(which):
     """The block Chebyshev path (rins_cal.kinematics.cheb_kernel: the exact physics at the
-    Chebyshev points of blocks of 0.5 to 1 s, the integrals and the attitude from the interpolant)
+    Chebyshev points of blocks of 0.5 to 2 s, the integrals and the attitude from the interpolant)
     against the direct kernel (the physics at every Gauss-Legendre node and sample end),
     6000 samples from 300 s into the run: every integral (w, f, B, u) to 2e-15 of its size in
     the stops; in the turns to 1e-14, the two paths' different roundings of the time (the turn
@@ -361,3 +361,29 @@ def test_block_chebyshev_plan_falls_back_when_the_bound_fails():
     assert chebyshev_plan(amp, omega, start, drift, 0.1) is None
     _, amp, omega, _, start, drift, _, _ = _channel_tables(_motion())
     assert chebyshev_plan(amp, omega, start, drift, 0.01) is not None
+
+
+def test_started_chunks_equal_the_ideal_increments():
+    """QuadraturePath.start (a share of the chunk on the second thread now, the rest when the
+    caller finishes it) gives the bits of ideal() for any share, threads or chunking."""
+    from rins_cal.kinematics import QuadraturePath
+    from rins_cal.simulate import _phase_tables
+
+    sc = load_scenario("jo2023").with_(rate_hz=100.0)
+    mot = _motion().with_mean(sc.mat_nb)
+    tl = sc.scheme.timeline(100.0)
+    vecs = np.zeros((4, 3))
+    field = np.array([2e-5, 3e-5, -4e-5])
+    n = 10000
+    res = []
+    for threads, chunk, share in ((1, n, 0.5), (2, 3000, 0.65), (2, 4096, 0.2)):
+        qp = QuadraturePath(tl, _phase_tables(tl), mot, vecs, sc.mat_nb, mot.lever_b, sc.site, field, sc.dt, chunk,
+                            threads)
+        out = np.empty((n, 4, 3)), np.empty((n, 4)), np.empty(n, np.int8), np.empty(n, np.int16)
+        for k0 in range(0, n, chunk):
+            sl = slice(k0, min(n, k0 + chunk))
+            qp.start(k0, sl.stop - k0, *(x[sl] for x in out), share=share)()
+        qp.close()
+        res.append(out)
+    for r in res[1:]:
+        assert all(np.array_equal(a, b) for a, b in zip(res[0], r))
