@@ -657,6 +657,26 @@ def _about_axis(a0, a1, a2, x0, x1, x2, c, s):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _in_turn_frame(v, x0, x1, x2, k0, k1, k2, turning, a0, a1, a2, c, s, dth):
+    """Base-frame vector v (0 rate, 1 specific force, 2 field, 3 gravity direction) in the
+    turn frame: the coil's field ``k`` added to the field, turned by R(a, -theta) (cosine
+    ``c``, sine ``s``) in a turn, the gimbal's own rate ``dth`` along a added to the rate.
+    Scalars only."""
+    if v == 2:
+        x0 += k0
+        x1 += k1
+        x2 += k2
+    if not turning:
+        return x0, x1, x2
+    y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, c, s)
+    if v == 0:
+        y0 += a0 * dth
+        y1 += a1 * dth
+        y2 += a2 * dth
+    return y0, y1, y2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _sincos_near(x, sr, cr, dx):
     """(sin x, cos x) from those of a reference angle ``x - dx`` (sr, cr): Taylor series of
     the small step dx to dx^9 / dx^10 (truncation below 1e-20 relative for |dx| <= 0.05),
@@ -711,6 +731,32 @@ def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
 
 
 @numba.njit(cache=True, nogil=True)
+def _node_scratch(nc):
+    """Working space of a node's state (the kernels' own, one set a call): phasors of the
+    ``nc`` components, channels, sines and cosines, attitude, rate and its derivative,
+    displacement, velocity, acceleration, base-frame vectors, quaternion."""
+    return (np.zeros((max(nc, 1), 2)), np.zeros((6, 3)), np.zeros((3, 2)), np.empty((1, 3, 3)), np.empty((1, 3)),
+            np.empty((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.empty((1, 4, 3)),
+            np.empty((1, 4)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n):
+    """A base that turns about a fixed centre with the IMU on it (a turntable base without
+    lever arm): the IMU stays at the site, its n-frame vectors are the site's, computed once
+    by the same formulas (so the same numbers). ``(fixed, vectors (4, 3))``."""
+    fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
+    vn0 = np.zeros((4, 3))
+    if fixed:
+        z = np.zeros((1, 3))
+        vb = np.empty((1, 4, 3))
+        _vectors_of(np.eye(3).reshape(1, 3, 3), z, z, z, z, z, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
+                    vb, 0)
+        vn0[:, :] = vb[0]
+    return fixed, vn0
+
+
+@numba.njit(cache=True, nogil=True)
 def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
                       ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, vec0, q_nb0, anchors, steps,
                       offsets, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
@@ -742,38 +788,14 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
     if seg < 0:
         seg = 0
     b0 = k0 // PHASOR_BLOCK
-    P = np.zeros((max(nc, 1), 2))
-    ch = np.zeros((6, 3))
-    sc = np.zeros((3, 2))
+    P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
     sce = np.zeros((3, 2))
-    smat = np.empty((1, 3, 3))
-    sw = np.empty((1, 3))
-    sdw = np.empty((1, 3))
-    spos = np.zeros((1, 3))
-    svel = np.zeros((1, 3))
-    sacc = np.zeros((1, 3))
-    vb = np.empty((1, 4, 3))
     vb[:] = vec0[0]
-    qe = np.empty((1, 4))
     acc = np.zeros((4, 3))
     tot = np.zeros((4, 3))
     nq = gl_x.shape[0]
     nch = 6 if bkind == 1 else 3
-    # a base that turns about a fixed centre with the IMU on it (a turntable base without lever
-    # arm): the IMU stays at the site, its n-frame vectors are the site's (computed once, by
-    # the same formulas, so the same numbers)
-    centre_fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
-    vn0 = np.zeros((4, 3))
-    if centre_fixed:
-        for a in range(3):
-            for c in range(3):
-                smat[0, a, c] = 1.0 if a == c else 0.0
-            sw[0, a] = 0.0
-            sdw[0, a] = 0.0
-        _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
-        for v in range(4):
-            for c in range(3):
-                vn0[v, c] = vb[0, v, c]
+    centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     qn0 = q_nb0[0]; qn1 = q_nb0[1]; qn2 = q_nb0[2]; qn3 = q_nb0[3]
     for j in range(m):
         k = k0 + j
@@ -879,23 +901,9 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                                              prof_angle)
                             s, cth = _sincos_near(th, sr, cr, th - th_r)
                         for v in range(4):
-                            x0 = vb[0, v, 0]
-                            x1 = vb[0, v, 1]
-                            x2 = vb[0, v, 2]
-                            if v == 2:
-                                x0 += coil_b[seg, 0]
-                                x1 += coil_b[seg, 1]
-                                x2 += coil_b[seg, 2]
-                            if turning:
-                                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, cth, s)
-                                if v == 0:
-                                    y0 += a0 * dth
-                                    y1 += a1 * dth
-                                    y2 += a2 * dth
-                            else:
-                                y0 = x0
-                                y1 = x1
-                                y2 = x2
+                            y0, y1, y2 = _in_turn_frame(v, vb[0, v, 0], vb[0, v, 1], vb[0, v, 2], coil_b[seg, 0],
+                                                        coil_b[seg, 1], coil_b[seg, 2], turning, a0, a1, a2, cth, s,
+                                                        dth)
                             acc[v, 0] += wq * y0
                             acc[v, 1] += wq * y1
                             acc[v, 2] += wq * y2
@@ -946,6 +954,7 @@ CHEB_TOL = 2.0 ** -53
 _moored_inl = numba.njit(cache=True, nogil=True, inline="always")(_moored_from_channels.py_func)
 _wobble_inl = numba.njit(cache=True, nogil=True, inline="always")(_wobble_from_channels.py_func)
 _vectors_inl = numba.njit(cache=True, nogil=True, inline="always")(_vectors_of.py_func)
+_channels_inl = numba.njit(cache=True, nogil=True, inline="always")(_channels.py_func)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -968,23 +977,8 @@ def _cheb_block(kb, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega
     t_b = kb * dt
     for k in range(cheb_tau.shape[0]):
         t = t_b + cheb_tau[k]
-        for c in range(nch):
-            v0 = cdrift[c] * t
-            v1 = cdrift[c]
-            v2 = 0.0
-            for i in range(cstart[c], cstart[c + 1]):
-                pr = P[i, 0]
-                pi = P[i, 1]
-                er = cheb_off[k, i, 0]
-                ei = cheb_off[k, i, 1]
-                sn = pr * ei + pi * er
-                aw = camp[i] * comega[i]
-                v0 += camp[i] * sn
-                v1 += aw * (pr * er - pi * ei)
-                v2 -= aw * comega[i] * sn
-            ch[c, 0] = v0
-            ch[c, 1] = v1
-            ch[c, 2] = v2
+        # the channels at the node: the block's phasors times the node's offsets
+        _channels_inl(P, ch, k, 0.0, True, False, steps, cheb_off, camp, comega, cstart, cdrift, t, nch)
         for c in range(3):
             sc[c, 0], sc[c, 1] = _sincos(ch[c, 0])
         if bkind == 1:
@@ -1035,23 +1029,8 @@ def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coi
             chh = math.cos(0.5 * th)
             g0, g1, g2, g3 = _qmul(chh, a0 * sh, a1 * sh, a2 * sh, p0, p1, p2, p3)
         for v in range(4):
-            x0 = X[k, 3 * v]
-            x1 = X[k, 3 * v + 1]
-            x2 = X[k, 3 * v + 2]
-            if v == 2:
-                x0 += coil_b[seg, 0]
-                x1 += coil_b[seg, 1]
-                x2 += coil_b[seg, 2]
-            if turning:
-                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, c, s)
-                if v == 0:
-                    y0 += a0 * dth
-                    y1 += a1 * dth
-                    y2 += a2 * dth
-            else:
-                y0 = x0
-                y1 = x1
-                y2 = x2
+            y0, y1, y2 = _in_turn_frame(v, X[k, 3 * v], X[k, 3 * v + 1], X[k, 3 * v + 2], coil_b[seg, 0],
+                                        coil_b[seg, 1], coil_b[seg, 2], turning, a0, a1, a2, c, s, dth)
             for cc in range(3):
                 X[k, 3 * v + cc] = mat_bs0[seg, 0, cc] * y0 + mat_bs0[seg, 1, cc] * y1 + mat_bs0[seg, 2, cc] * y2
         w0, w1, w2, w3 = _qmul(X[k, 12], X[k, 13], X[k, 14], X[k, 15], g0, g1, g2, g3)
@@ -1064,115 +1043,79 @@ def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coi
 
 
 @numba.njit(cache=True, nogil=True)
-def _bary_row(tau, cheb_tau, bary, row):
-    """``row[k]`` = the k-th Lagrange basis polynomial of the nodes ``cheb_tau`` at ``tau``
-    (the barycentric formula of the second kind, forward stable on Chebyshev points)."""
-    n = cheb_tau.shape[0]
-    hit = -1
-    s = 0.0
-    for k in range(n):
-        d = tau - cheb_tau[k]
-        if d == 0.0:
-            hit = k
-            row[k] = 1.0
-        else:
-            row[k] = bary[k] / d
-            s += row[k]
-    if hit >= 0:
-        for k in range(n):
-            row[k] = 1.0 if k == hit else 0.0
-    else:
-        for k in range(n):
-            row[k] = row[k] / s
-
-
-@numba.njit(cache=True, nogil=True)
 def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
-                ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
-                cheb_tau, bary, w_int, w_gl, w_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0,
-                h0, m0, n0c0, field_n, gl_x, gl_w, integ_out, q_out, lab_out, turn_out):
+                ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, offsets,
+                cheb_off, cheb_tau, w_int, w_end, vec0, q_nb0, camp, comega, cstart, cdrift, mean, hm, lever, lat0,
+                sin0, cos0, h0, m0, n0c0, field_n, gl_x, gl_w, integ_out, q_out, lab_out, turn_out):
     """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
-    (2) from a block Chebyshev interpolant of the base-frame vectors and the base attitude.
+    (2) from a block Chebyshev interpolant of the integrand in s and the attitude.
 
     Block b holds the samples ``b S .. b S + S - 1`` (aligned to the run, not to the chunk);
-    the exact physics is evaluated at its N Chebyshev points (:func:`_cheb_block`,
-    ``X`` (N, 16)); then per sample r of the block, from tables made once a run:
-    in a stop the integral of the interpolant over the sample (``w_int[r] @ X``), in a turn the
-    interpolant at the 3 Gauss-Legendre nodes (``w_gl[r, q] @ X``), in a sample cut at a
-    segment or phase boundary the interpolant at each piece's nodes (:func:`_bary_row`),
-    the base attitude at the sample end ``w_end[r] @ X`` (normalised). The gimbal, the pieces
-    and the end attitude are :func:`quadrature_kernel`'s. The block and the degree are chosen
-    so that the interpolant is exact to below round-off (:func:`chebyshev_plan`). Each sample
-    depends only on its block: the result does not depend on chunks or threads."""
+    the exact physics is evaluated at its N Chebyshev points (:func:`_cheb_block`), the gimbal
+    of a stop or constant-rate turn applied there (:func:`_to_s_frame`, ``X`` (N, 16)); a
+    whole sample inside that segment takes the integral of the interpolant over the sample
+    (``w_int[r] @ X``) and its attitude at the sample end (``w_end[r] @ X``, normalised), the
+    block's rows by two BLAS products. The samples a segment or phase boundary cuts and those
+    of a ramped turn are :func:`quadrature_kernel`'s (run by run: ``anchors`` and ``steps``
+    are its block phasors too, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and
+    the degree are chosen so that the interpolant is exact to below round-off
+    (:func:`chebyshev_plan`). Each sample depends only on its block: the result does not
+    depend on chunks or threads."""
     nseg = t0s.shape[0]
     nc = camp.shape[0]
     nn = cheb_tau.shape[0]
     seg = np.searchsorted(t0s, k0 * dt, side="right") - 1
     if seg < 0:
         seg = 0
-    P = np.zeros((max(nc, 1), 2))
-    ch = np.zeros((6, 3))
-    sc = np.zeros((3, 2))
-    smat = np.empty((1, 3, 3))
-    sw = np.empty((1, 3))
-    sdw = np.empty((1, 3))
-    spos = np.zeros((1, 3))
-    svel = np.zeros((1, 3))
-    sacc = np.zeros((1, 3))
-    vb = np.empty((1, 4, 3))
-    qe = np.empty((1, 4))
+    P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
     X = np.zeros((nn, 16))
     Xs = np.zeros((nn, 16))
     XI = np.zeros((nn, 12))
     XQ = np.zeros((nn, 4))
     YI = np.zeros((S, 12))
     YQ = np.zeros((S, 4))
-    row = np.empty(nn)
-    xn = np.empty(12)
-    acc = np.zeros((4, 3))
-    tot = np.zeros((4, 3))
-    nq = gl_x.shape[0]
-    centre_fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
-    vn0 = np.zeros((4, 3))
-    if centre_fixed:
-        for a in range(3):
-            for c in range(3):
-                smat[0, a, c] = 1.0 if a == c else 0.0
-            sw[0, a] = 0.0
-            sdw[0, a] = 0.0
-        _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
-        for v in range(4):
-            for c in range(3):
-                vn0[v, c] = vb[0, v, c]
+    centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     cur = -1
     sseg = -1
-    for j in range(m):
+    j = 0
+    while j < m:
         k = k0 + j
-        ta = k * dt
-        tb = (k + 1) * dt
-        while seg + 1 < nseg and t0s[seg + 1] <= ta:
+        while seg + 1 < nseg and t0s[seg + 1] <= k * dt:
             seg += 1
-        seg_first = seg
+        if not _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
+            # a run of samples cut by a boundary or in a ramped turn: the direct kernel
+            j1 = j + 1
+            s1 = seg
+            while j1 < m:
+                while s1 + 1 < nseg and t0s[s1 + 1] <= (k0 + j1) * dt:
+                    s1 += 1
+                if _smooth_sample(k0 + j1, dt, s1, nseg, t0s, durs, kinds, prof_idx):
+                    break
+                j1 += 1
+            quadrature_kernel(k, j1 - j, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n,
+                              ph_t, ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, vec0, q_nb0,
+                              anchors[k // PHASOR_BLOCK - ab0:], steps, offsets, camp, comega, cstart, cdrift, mean,
+                              hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, gl_x, gl_w, integ_out[j:j1],
+                              q_out[j:j1], lab_out[j:j1], turn_out[j:j1])
+            j = j1
+            continue
         blk = k // S
         if blk != cur:
             cur = blk
+            sseg = -1
             _cheb_block(blk * S, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift,
                         mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc,
                         smat, sw, sdw, spos, svel, sacc, vb, qe, X)
-            sseg = -1
-        r = k - blk * S
-        # a whole sample inside a stop or a constant-rate turn: the integrand in s is smooth
-        # over the block (the turn's angle rate x t continued beyond the segment)
-        smooth = (kinds[seg] == 0 or prof_idx[seg] < 0) and (seg + 1 >= nseg or tb <= t0s[seg] + durs[seg])
-        if smooth and sseg != seg:
+        if sseg != seg:
+            # the integrand in s of this segment over the block (a turn's angle rate x t
+            # continued beyond the segment), the block's integrals and end attitudes at once
+            # (BLAS: the same shapes every block and segment, so the same bits for any chunking)
             sseg = seg
             for kk in range(nn):
                 for c in range(16):
                     Xs[kk, c] = X[kk, c]
             _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
                         ph_c, prof_idx, prof_dur, prof_angle, Xs)
-            # the whole block's integrals and end attitudes at once (BLAS: the same shapes every
-            # block and segment, so the same bits whatever the chunks)
             for kk in range(nn):
                 for c in range(12):
                     XI[kk, c] = Xs[kk, c]
@@ -1180,169 +1123,28 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
                     XQ[kk, c] = Xs[kk, 12 + c]
             YI = np.dot(w_int, XI)
             YQ = np.dot(w_end, XQ)
-        if smooth:
-            # the integral of the interpolant over the sample, the attitude at its end
-            for v in range(4):
-                integ_out[j, v, 0] = YI[r, 3 * v]
-                integ_out[j, v, 1] = YI[r, 3 * v + 1]
-                integ_out[j, v, 2] = YI[r, 3 * v + 2]
-            w0 = YQ[r, 0]; w1 = YQ[r, 1]; w2 = YQ[r, 2]; w3 = YQ[r, 3]
-            f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
-            if w0 < 0.0:
-                f = -f
-            q_out[j, 0] = w0 * f
-            q_out[j, 1] = w1 * f
-            q_out[j, 2] = w2 * f
-            q_out[j, 3] = w3 * f
-            lab_out[j] = seg_labels[seg]
-            turn_out[j] = seg_turn[seg]
-            continue
-        t_blk = blk * S * dt
+        r = k - blk * S
         for v in range(4):
-            for c in range(3):
-                tot[v, c] = 0.0
-        t = ta
-        ph = -1
-        if kinds[seg] != 0 and prof_idx[seg] >= 0:
-            ph = _phase_of(t - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
-        sh_e = 0.0
-        ch_e = 1.0
-        end_done = False
-        while True:
-            t_hi, h, cut_phase = _piece(seg, ph, t, ta, tb, dt, t0s, durs, prof_idx, ph_start, ph_n, ph_t)
-            whole = t == ta and t_hi == tb
-            if h > 0.0:
-                half = 0.5 * h
-                mid = t + half
-                turning = kinds[seg] != 0
-                a0 = axes[seg, 0]
-                a1 = axes[seg, 1]
-                a2 = axes[seg, 2]
-                if whole and not turning:
-                    # a stop: the integral of the interpolant over the sample
-                    for v in range(4):
-                        s0 = 0.0
-                        s1 = 0.0
-                        s2 = 0.0
-                        for kk in range(nn):
-                            wk = w_int[r, kk]
-                            s0 += wk * X[kk, 3 * v]
-                            s1 += wk * X[kk, 3 * v + 1]
-                            s2 += wk * X[kk, 3 * v + 2]
-                        acc[v, 0] = s0
-                        acc[v, 1] = s1
-                        acc[v, 2] = s2
-                    for c in range(3):
-                        acc[2, c] += h * coil_b[seg, c]
-                else:
-                    for v in range(4):
-                        for c in range(3):
-                            acc[v, c] = 0.0
-                    th_r = 0.0
-                    sr = 0.0
-                    cr = 1.0
-                    if turning:
-                        if whole:
-                            th_r, _ = _angle(seg, ph, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
-                                             prof_angle)
-                            sh_e = math.sin(0.5 * th_r)
-                            ch_e = math.cos(0.5 * th_r)
-                            end_done = True
-                            sr = 2.0 * sh_e * ch_e
-                            cr = (ch_e - sh_e) * (ch_e + sh_e)
-                        else:
-                            th_r, _ = _angle(seg, ph, mid, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
-                                             prof_angle)
-                            sr = math.sin(th_r)
-                            cr = math.cos(th_r)
-                    for qq in range(nq):
-                        tq = mid + gl_x[qq] * half
-                        wq = gl_w[qq] * half
-                        if whole:
-                            for c in range(12):
-                                xn[c] = 0.0
-                            for kk in range(nn):
-                                wk = w_gl[r, qq, kk]
-                                for c in range(12):
-                                    xn[c] += wk * X[kk, c]
-                        else:
-                            _bary_row(tq - t_blk, cheb_tau, bary, row)
-                            for c in range(12):
-                                xn[c] = 0.0
-                            for kk in range(nn):
-                                wk = row[kk]
-                                for c in range(12):
-                                    xn[c] += wk * X[kk, c]
-                        s = 0.0
-                        cth = 1.0
-                        dth = 0.0
-                        if turning:
-                            th, dth = _angle(seg, ph, tq, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
-                                             prof_angle)
-                            s, cth = _sincos_near(th, sr, cr, th - th_r)
-                        for v in range(4):
-                            x0 = xn[3 * v]
-                            x1 = xn[3 * v + 1]
-                            x2 = xn[3 * v + 2]
-                            if v == 2:
-                                x0 += coil_b[seg, 0]
-                                x1 += coil_b[seg, 1]
-                                x2 += coil_b[seg, 2]
-                            if turning:
-                                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, cth, s)
-                                if v == 0:
-                                    y0 += a0 * dth
-                                    y1 += a1 * dth
-                                    y2 += a2 * dth
-                            else:
-                                y0 = x0
-                                y1 = x1
-                                y2 = x2
-                            acc[v, 0] += wq * y0
-                            acc[v, 1] += wq * y1
-                            acc[v, 2] += wq * y2
-                for v in range(4):
-                    for c in range(3):
-                        tot[v, c] += mat_bs0[seg, 0, c] * acc[v, 0] + mat_bs0[seg, 1, c] * acc[v, 1] \
-                            + mat_bs0[seg, 2, c] * acc[v, 2]
-            if t_hi >= tb:
-                break
-            t = t_hi
-            seg, ph, past = _next_piece(seg, ph, cut_phase, nseg, kinds, prof_idx, ph_start)
-            if past:
-                break
-        for v in range(4):
-            for c in range(3):
-                integ_out[j, v, c] = tot[v, c]
-        # the base attitude at the sample end from the interpolant, normalised
-        qn0 = 0.0; qn1 = 0.0; qn2 = 0.0; qn3 = 0.0
-        for kk in range(nn):
-            wk = w_end[r, kk]
-            qn0 += wk * X[kk, 12]
-            qn1 += wk * X[kk, 13]
-            qn2 += wk * X[kk, 14]
-            qn3 += wk * X[kk, 15]
-        f = 1.0 / math.sqrt(qn0 * qn0 + qn1 * qn1 + qn2 * qn2 + qn3 * qn3)
-        qn0 *= f; qn1 *= f; qn2 *= f; qn3 *= f
-        p0 = q_bs0[seg, 0]; p1 = q_bs0[seg, 1]; p2 = q_bs0[seg, 2]; p3 = q_bs0[seg, 3]
-        if kinds[seg] != 0:
-            if not end_done:
-                phe = -1
-                if prof_idx[seg] >= 0:
-                    phe = _phase_of(tb - t0s[seg], prof_idx[seg], ph_start, ph_n, ph_t)
-                th, _ = _angle(seg, phe, tb, t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur, prof_angle)
-                sh_e = math.sin(0.5 * th)
-                ch_e = math.cos(0.5 * th)
-            p0, p1, p2, p3 = _qmul(ch_e, axes[seg, 0] * sh_e, axes[seg, 1] * sh_e, axes[seg, 2] * sh_e, p0, p1, p2, p3)
-        w0, w1, w2, w3 = _qmul(qn0, qn1, qn2, qn3, p0, p1, p2, p3)
+            integ_out[j, v, 0] = YI[r, 3 * v]
+            integ_out[j, v, 1] = YI[r, 3 * v + 1]
+            integ_out[j, v, 2] = YI[r, 3 * v + 2]
+        w0 = YQ[r, 0]; w1 = YQ[r, 1]; w2 = YQ[r, 2]; w3 = YQ[r, 3]
+        f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
         if w0 < 0.0:
-            w0 = -w0; w1 = -w1; w2 = -w2; w3 = -w3
-        q_out[j, 0] = w0
-        q_out[j, 1] = w1
-        q_out[j, 2] = w2
-        q_out[j, 3] = w3
-        lab_out[j] = seg_labels[seg] if seg == seg_first else -1
+            f = -f
+        q_out[j, 0] = w0 * f
+        q_out[j, 1] = w1 * f
+        q_out[j, 2] = w2 * f
+        q_out[j, 3] = w3 * f
+        lab_out[j] = seg_labels[seg]
         turn_out[j] = seg_turn[seg]
+        j += 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
+    """Whether sample k (in segment ``seg``) lies whole inside a stop or a constant-rate turn."""
+    return (kinds[seg] == 0 or prof_idx[seg] < 0) and (seg + 1 >= nseg or (k + 1) * dt <= t0s[seg] + durs[seg])
 
 
 # ---------------------------------------------------------------------------- the driver
@@ -1478,10 +1280,9 @@ def _legendre_rule(n):
 class _ChebTables:
     """The tables of :func:`cheb_kernel` for a block of ``S`` samples and ``N`` Chebyshev points
     of the second kind (``tau_k = S dt sin^2(pi k / (2 (N - 1)))`` from the block start): the
-    barycentric weights, the integral of each Lagrange basis polynomial over each sample of the
-    block (Gauss-Legendre of N/2 + 1 points: exact for their degree), their values at each
-    sample's 3 Gauss-Legendre nodes and at each sample end, and the components' phasor
-    offsets ``exp(i omega tau_k)``."""
+    integral of each Lagrange basis polynomial over each sample of the block (Gauss-Legendre
+    of N/2 + 1 points: exact for their degree; the basis by the barycentric formula), its
+    value at each sample end, and the components' phasor offsets ``exp(i omega tau_k)``."""
 
     def __init__(self, S, N, dt, omega):
         n = N - 1
@@ -1492,14 +1293,11 @@ class _ChebTables:
         bary = (-1.0) ** k
         bary[0] *= 0.5
         bary[-1] *= 0.5
-        self.bary = np.ascontiguousarray(bary)
         r = np.arange(S)
         xg, wg = _legendre_rule(N // 2 + 1)
         tg = ((r[:, None] + 0.5) + 0.5 * xg[None, :]) * dt
         lg = _lagrange_rows(tg.ravel(), self.tau, bary).reshape(S, len(xg), N)
         self.w_int = np.ascontiguousarray(np.einsum("g,rgk->rk", 0.5 * dt * wg, lg))
-        t3 = ((r[:, None] + 0.5) + 0.5 * GL_X[None, :]) * dt
-        self.w_gl = np.ascontiguousarray(_lagrange_rows(t3.ravel(), self.tau, bary).reshape(S, 3, N))
         self.w_end = _lagrange_rows((r + 1.0) * dt, self.tau, bary)
         ph = np.multiply.outer(self.tau, omega)
         self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
@@ -1659,8 +1457,8 @@ class QuadraturePath:
             amp, omega, start, drift, mean, hm = self.ch_args
             timeline = (tl.t0, tl.duration, self.kinds, tl.rate, self.axes, self.mat_bs0, self.q_bs0, self.coil,
                         ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle, self.labels, self.turns)
-            tables = (self.phasors.steps, cb.off, cb.tau, cb.bary, cb.w_int, cb.w_gl, cb.w_end, amp, omega, start,
-                      drift, mean, hm, self.lever)
+            tables = (self.phasors.steps, self.phasors.offsets, cb.off, cb.tau, cb.w_int, cb.w_end, self.vec0,
+                      self.q_nb0, amp, omega, start, drift, mean, hm, self.lever)
             rest = (self.geo[6], GL_X, GL_W)
             self._tabs = [tuple(tuple(np.ascontiguousarray(x).copy() for x in grp) for grp in (timeline, tables, rest))
                           for _ in range(2)]

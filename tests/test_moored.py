@@ -94,6 +94,15 @@ def test_zero_motion_reproduces_the_static_simulator():
     assert np.array_equal(a.label, b.label) and np.array_equal(a.turn, b.turn)
 
 
+def _wobble(mat_nb, freq):
+    """A drifting turntable base wobbling at the frequencies ``freq`` (Hz, two a tilt axis), lever arm."""
+    from rins_cal.turntable import TurntableBase
+
+    return TurntableBase(mat_nb0=mat_nb, drift=np.array([2.0, -1.0, 0.5]) * units.ARCSEC / 3600,
+                         amp=np.array([[3.0, 1.0], [2.0, 0.5], [1.0, 0.2]]) * units.ARCSEC, freq=freq,
+                         phase=[[0.1, 1.0], [0.2, 2.0], [0.3, 0.5]], lever_b=[0.1, -0.2, 0.3])
+
+
 class _AsGeneric:
     """A base motion seen only through the BaseMotion protocol: the simulator then takes its
     node-array path (the motion's numpy ``state`` at every node) instead of the one-pass kernel."""
@@ -114,14 +123,11 @@ def test_one_pass_kernel_is_the_motion_model(which):
     into the run (phasor blocks carried from the start): increments and attitudes to 1e-13 of
     their size, the reference's own uncertainty (a time of 350 s carries 6e-14 s of rounding,
     a phase 3e-14 rad)."""
-    from rins_cal.turntable import Turntable, TurntableBase
+    from rins_cal.turntable import Turntable
 
     sc = load_scenario("jo2023").with_(rate_hz=100.0)
     if which == "turntable base":
-        mot = TurntableBase(mat_nb0=sc.mat_nb, drift=np.array([2.0, -1.0, 0.5]) * units.ARCSEC / 3600,
-                            amp=np.array([[3.0, 1.0], [2.0, 0.5], [1.0, 0.2]]) * units.ARCSEC,
-                            freq=[[0.3, 2.0], [0.7, 3.0], [1.1, 0.0]], phase=[[0.1, 1.0], [0.2, 2.0], [0.3, 0.5]],
-                            lever_b=[0.1, -0.2, 0.3])
+        mot = _wobble(sc.mat_nb, [[0.3, 2.0], [0.7, 3.0], [1.1, 0.0]])
     else:
         mot = (_motion() if which == "one sinusoid a channel" else load_motion("sea-state-4")).with_mean(sc.mat_nb)
     tt = Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC)
@@ -319,17 +325,14 @@ def test_block_chebyshev_equals_the_direct_kernel(which):
     the stops; in the turns to 1e-14, the two paths' different roundings of the time (the turn
     angle rate x t carries 6e-14 s x rate of rounding at 300 s); the labels equal."""
     from rins_cal.kinematics import CHEB_TOL
-    from rins_cal.turntable import Turntable, TurntableBase
+    from rins_cal.turntable import Turntable
 
     sc = load_scenario("jo2023").with_(rate_hz=100.0)
     tt = None
     if which == "turntable base":
         # bench_kinematics' wobble plus a lever arm (at a few Hz the direct kernel's 3-point rule
         # itself is off by (w dt)^6 / 2e6 of the wobble's rate: 2e-11 at 3 Hz, 100 Hz)
-        mot = TurntableBase(mat_nb0=sc.mat_nb, drift=np.array([2.0, -1.0, 0.5]) * units.ARCSEC / 3600,
-                            amp=np.array([[3.0, 1.0], [2.0, 0.5], [1.0, 0.2]]) * units.ARCSEC,
-                            freq=[[0.2, 0.5], [0.35, 0.45], [0.5, 0.0]], phase=[[0.1, 1.0], [0.2, 2.0], [0.3, 0.5]],
-                            lever_b=[0.1, -0.2, 0.3])
+        mot = _wobble(sc.mat_nb, [[0.2, 0.5], [0.35, 0.45], [0.5, 0.0]])
     else:
         mot = (load_motion("sea-state-4") if which == "sea state" else _motion()).with_mean(sc.mat_nb)
     if which != "moored, constant-rate turns":
