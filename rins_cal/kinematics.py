@@ -44,13 +44,14 @@ end attitude come from the degree N-1 interpolant. Inside a stop or a constant-r
 whole integrand in s (the gimbal applied at the N points, :func:`_to_s_frame`) is interpolated:
 the block's integrals and attitudes are two fixed matrix products (the integrals of the
 Lagrange basis over each sample, its values at each sample end: two BLAS products of the same
-shape every block); a sample a segment or phase boundary cuts, or one in a ramped turn, takes
-the pieces and the 3-point rule above with the interpolant's values at the nodes. The block
+shape every block); the samples a segment or phase boundary cuts and those of a ramped turn
+are the direct kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
 and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
 an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
 the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too fast for it
-at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.1 points a
-sample instead of 4.3; against the direct kernel 1e-15 of the integrals' size in the stops,
+at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.12 points a
+sample instead of 4.3 (moored-5deg-8s at 100 Hz: 23 points a block of 200 samples); against
+the direct kernel 1e-15 of the integrals' size in the stops,
 1e-14 in the turns (the two paths' roundings of the time in the turn angle), the attitudes
 to 1e-14 (``tests/test_moored.py``).
 
