@@ -1045,9 +1045,9 @@ def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coi
 
 @numba.njit(cache=True, nogil=True)
 def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
-                ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, offsets,
-                cheb_off, cheb_tau, w_int, w_end, vec0, q_nb0, camp, comega, cstart, cdrift, mean, hm, lever, lat0,
-                sin0, cos0, h0, m0, n0c0, field_n, gl_x, gl_w, integ_out, q_out, lab_out, turn_out):
+                ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
+                cheb_tau, w_int, w_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
+                field_n, integ_out, q_out, lab_out, turn_out, direct):
     """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
     (2) from a block Chebyshev interpolant of the integrand in s and the attitude.
 
@@ -1057,8 +1057,8 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     whole sample inside that segment takes the integral of the interpolant over the sample
     (``w_int[r] @ X``) and its attitude at the sample end (``w_end[r] @ X``, normalised), the
     block's rows by two BLAS products. The samples a segment or phase boundary cuts and those
-    of a ramped turn are :func:`quadrature_kernel`'s (run by run: ``anchors`` and ``steps``
-    are its block phasors too, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and
+    of a ramped turn are left to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors``
+    and ``steps`` are its block phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and
     the degree are chosen so that the interpolant is exact to below round-off
     (:func:`chebyshev_plan`). Each sample depends only on its block: the result does not
     depend on chunks or threads."""
@@ -1084,22 +1084,11 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
         while seg + 1 < nseg and t0s[seg + 1] <= k * dt:
             seg += 1
         if not _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
-            # a run of samples cut by a boundary or in a ramped turn: the direct kernel
-            j1 = j + 1
-            s1 = seg
-            while j1 < m:
-                while s1 + 1 < nseg and t0s[s1 + 1] <= (k0 + j1) * dt:
-                    s1 += 1
-                if _smooth_sample(k0 + j1, dt, s1, nseg, t0s, durs, kinds, prof_idx):
-                    break
-                j1 += 1
-            quadrature_kernel(k, j1 - j, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n,
-                              ph_t, ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, vec0, q_nb0,
-                              anchors[k // PHASOR_BLOCK - ab0:], steps, offsets, camp, comega, cstart, cdrift, mean,
-                              hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, gl_x, gl_w, integ_out[j:j1],
-                              q_out[j:j1], lab_out[j:j1], turn_out[j:j1])
-            j = j1
+            # cut by a boundary or in a ramped turn: left to the direct kernel
+            direct[j] = True
+            j += 1
             continue
+        direct[j] = False
         blk = k // S
         if blk != cur:
             cur = blk
@@ -1458,9 +1447,10 @@ class QuadraturePath:
             amp, omega, start, drift, mean, hm = self.ch_args
             timeline = (tl.t0, tl.duration, self.kinds, tl.rate, self.axes, self.mat_bs0, self.q_bs0, self.coil,
                         ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle, self.labels, self.turns)
-            tables = (self.phasors.steps, self.phasors.offsets, cb.off, cb.tau, cb.w_int, cb.w_end, self.vec0,
-                      self.q_nb0, amp, omega, start, drift, mean, hm, self.lever)
-            rest = (self.geo[6], GL_X, GL_W)
+            tables = (self.phasors.steps, cb.off, cb.tau, cb.w_int, cb.w_end, amp, omega, start, drift, mean, hm,
+                      self.lever)
+            # the field; the direct kernel's steps, offsets, static vectors and attitude, rule
+            rest = (self.geo[6], self.phasors.steps, self.phasors.offsets, self.vec0, self.q_nb0, GL_X, GL_W)
             self._tabs = [tuple(tuple(np.ascontiguousarray(x).copy() for x in grp) for grp in (timeline, tables, rest))
                           for _ in range(2)]
         return self._tabs
@@ -1495,11 +1485,26 @@ class QuadraturePath:
             cut = -(-(k0 + int(m * share)) // S) * S - k0
             if 0 < cut < m:
                 parts = [(0, cut), (cut, m)]
-        tabs = self._cheb_tabs()
-        return [(cheb_kernel, k0 + a, b - a, dt, *tabs[i][0], self.bkind, S, ab0,
-                 anchors if i == len(parts) - 1 else anchors.copy(), *tabs[i][1], *self.geo[:6], *tabs[i][2],
-                 integ[a:b], q[a:b], lab[a:b], turn[a:b])
-                for i, (a, b) in enumerate(parts)]
+        return [(self._cheb_part, i, k0 + a, b - a, ab0, anchors if i == len(parts) - 1 else anchors.copy(),
+                 integ[a:b], q[a:b], lab[a:b], turn[a:b]) for i, (a, b) in enumerate(parts)]
+
+    def _cheb_part(self, i, k0, m, ab0, anchors, integ, q, lab, turn):
+        """:func:`cheb_kernel` on samples k0 .. k0+m-1 with thread i's tables, then the direct
+        kernel on the runs of samples it leaves (cut by a boundary, ramped turns)."""
+        tl, tb, rest = self._cheb_tabs()[i]
+        direct = np.empty(m, dtype=np.bool_)
+        cheb_kernel(k0, m, self.dt, *tl, self.bkind, self.plan[0], ab0, anchors, *tb, *self.geo[:6], rest[0],
+                    integ, q, lab, turn, direct)
+        if not direct.any():
+            return
+        edges = np.flatnonzero(np.diff(np.concatenate([[False], direct, [False]]).astype(np.int8)))
+        steps, offsets, vec0, q_nb0, gl_x, gl_w = rest[1:]
+        amp, omega, start, drift, mean, hm, lever = tb[-7:]
+        for a, b in zip(edges[::2], edges[1::2]):
+            k = k0 + int(a)
+            quadrature_kernel(k, int(b - a), self.dt, *tl, self.bkind, vec0, q_nb0,
+                              anchors[k // PHASOR_BLOCK - ab0:], steps, offsets, amp, omega, start, drift, mean,
+                              hm, lever, *self.geo[:6], rest[0], gl_x, gl_w, integ[a:b], q[a:b], lab[a:b], turn[a:b])
 
     def ideal(self, k0, m, integ, q, lab, turn):
         tl, dt = self.tl, self.dt
