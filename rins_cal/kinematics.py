@@ -52,8 +52,9 @@ the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too
 at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.12 points a
 sample instead of 4.3 (moored-5deg-8s at 100 Hz: 23 points a block of 200 samples); against
 the direct kernel 1e-15 of the integrals' size in the stops,
-1e-14 in the turns (the two paths' roundings of the time in the turn angle), the attitudes
-to 1e-14 (``tests/test_moored.py``).
+1e-14 in the turns 300 s into a run (the two paths' roundings of the time in the turn angle:
+they grow as ulp(t), 5e-13 at 8 h, alike in both), the attitudes to 1e-14
+(``tests/test_moored.py``).
 
 A static base (and ``method="direct"``) takes :func:`quadrature_kernel`: one pass a
 sample, the base state at each node by block phasors (no sine per sinusoid and node), its

@@ -116,8 +116,9 @@ class _AsGeneric:
 
 @pytest.mark.parametrize("which", ["one sinusoid a channel", "sea state", "turntable base"])
 def test_one_pass_kernel_is_the_motion_model(which):
-    """The one-pass kernel (rins_cal.kinematics.quadrature_kernel: block phasors, trigonometry
-    by reference angles, the end attitude as a quaternion product) against the node-array path
+    """The compiled moving-base path (rins_cal.kinematics: in the ramped turns and cut samples
+    the one-pass quadrature_kernel, block phasors, trigonometry by reference angles, the end
+    attitude as a quaternion product; in the stops the block Chebyshev cheb_kernel) against the node-array path
     fed by the motion's own numpy ``state`` (MooredMotion.state, TurntableBase.state: a sine per
     component and node), on ramped turns (samples cut at phase and segment boundaries), 350 s
     into the run (phasor blocks carried from the start): increments and attitudes to 1e-13 of
