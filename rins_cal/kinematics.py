@@ -33,8 +33,30 @@ integrand, 1e-24 for 6 deg/s at 100 Hz, below 1e-21 m/s for a ship rolling 5 deg
 (checked against ``solve_ivp`` and 20-point Gauss-Legendre at 20 Hz to 1e-15,
 ``tests/test_turntable.py``). The attitude at the end of each interval is the exact one.
 
-Kernels. A static base, a moored ship (:class:`rins_cal.moored.MooredMotion`) and a turntable
-base (:class:`rins_cal.turntable.TurntableBase`) take :func:`quadrature_kernel`: one pass a
+Kernels. A moored ship (:class:`rins_cal.moored.MooredMotion`) and a turntable base
+(:class:`rins_cal.turntable.TurntableBase`) take :func:`cheb_kernel`, the block Chebyshev
+path. The base-frame vectors ``x_b(t) = (w_ib_b, f_b, B_b, u_b)`` and the base attitude depend
+on the base motion only, and are entire functions of time whose spectrum is the waves'
+frequencies and their combinations: on blocks of S samples (aligned to the run, not to the
+chunks) the exact physics above is evaluated at N Chebyshev points of the second kind
+(:func:`_cheb_block`, the channels by the block phasors below), and a sample's integrals and
+end attitude come from the degree N-1 interpolant. Inside a stop or a constant-rate turn the
+whole integrand in s (the gimbal applied at the N points, :func:`_to_s_frame`) is interpolated:
+the block's integrals and attitudes are two fixed matrix products (the integrals of the
+Lagrange basis over each sample, its values at each sample end: two BLAS products of the same
+shape every block); the samples a segment or phase boundary cuts and those of a ramped turn
+are the direct kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
+and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
+an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
+the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too fast for it
+at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.12 points a
+sample instead of 4.3 (moored-5deg-8s at 100 Hz: 23 points a block of 200 samples); against
+the direct kernel 1e-15 of the integrals' size in the stops,
+1e-14 in the turns 300 s into a run (the two paths' roundings of the time in the turn angle:
+they grow as ulp(t), 5e-13 at 8 h, alike in both), the attitudes to 1e-14
+(``tests/test_moored.py``).
+
+A static base (and ``method="direct"``) takes :func:`quadrature_kernel`: one pass a
 sample, the base state at each node by block phasors (no sine per sinusoid and node), its
 base-frame vectors, the gimbal rotation and the end attitude computed where they are used,
 nothing stored per node. Any other base motion takes the node arrays: :func:`nodes_kernel`
@@ -52,6 +74,7 @@ compiles in about 30 s CPU instead of 45 (cold cache), for the same numbers.
 """
 from __future__ import annotations
 
+import functools
 import math
 from concurrent.futures import ThreadPoolExecutor
 
@@ -62,7 +85,8 @@ from . import earth
 from .rotation import mat_to_quat
 
 __all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
-           "errors_kernel", "quadrature_kernel", "QuadraturePath", "PHASOR_BLOCK"]
+           "errors_kernel", "quadrature_kernel", "cheb_kernel", "chebyshev_plan", "chebyshev_bound", "QuadraturePath",
+           "PHASOR_BLOCK", "CHEB_TOL"]
 
 GL_X = np.array([-math.sqrt(0.6), 0.0, math.sqrt(0.6)])
 GL_W = np.array([5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0])
@@ -458,28 +482,59 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
                   dth_out, dv_out):
     """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
     over the interval) and the white noise (three draws a sample of each generator, in axis
-    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order."""
-    tmp = np.zeros(3)
+    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order. The
+    matrices and the lag's state are held in scalars through the loop (the arrays written
+    could alias them for the compiler)."""
+    g00 = gm[0, 0]; g01 = gm[0, 1]; g02 = gm[0, 2]
+    g10 = gm[1, 0]; g11 = gm[1, 1]; g12 = gm[1, 2]
+    g20 = gm[2, 0]; g21 = gm[2, 1]; g22 = gm[2, 2]
+    s00 = sm_b[0, 0]; s01 = sm_b[0, 1]; s02 = sm_b[0, 2]
+    s10 = sm_b[1, 0]; s11 = sm_b[1, 1]; s12 = sm_b[1, 2]
+    s20 = sm_b[2, 0]; s21 = sm_b[2, 1]; s22 = sm_b[2, 2]
+    h00 = gth[0, 0]; h01 = gth[0, 1]; h02 = gth[0, 2]
+    h10 = gth[1, 0]; h11 = gth[1, 1]; h12 = gth[1, 2]
+    h20 = gth[2, 0]; h21 = gth[2, 1]; h22 = gth[2, 2]
+    a00 = am[0, 0]; a01 = am[0, 1]; a02 = am[0, 2]
+    a10 = am[1, 0]; a11 = am[1, 1]; a12 = am[1, 2]
+    a20 = am[2, 0]; a21 = am[2, 1]; a22 = am[2, 2]
+    bg0 = bg[0] * dt; bg1 = bg[1] * dt; bg2 = bg[2] * dt
+    ba0 = ba[0] * dt; ba1 = ba[1] * dt; ba2 = ba[2] * dt
+    ts0 = tau_state[0]; ts1 = tau_state[1]; ts2 = tau_state[2]
+    lag = tau_c > 0.0
+    omd = 1.0 - decay
     for j in range(m):
-        if tau_c > 0.0:
-            for c in range(3):
-                u = integ[j, 3, c] / dt
-                tau0 = tau_state[c]
-                tmp[c] = u * dt + (tau0 - u) * (1.0 - decay) * tau_c
-                tau_state[c] = u + (tau0 - u) * decay
+        u0 = integ[j, 3, 0]
+        u1 = integ[j, 3, 1]
+        u2 = integ[j, 3, 2]
+        if lag:
+            u0 = u0 / dt
+            u1 = u1 / dt
+            u2 = u2 / dt
+            t0 = u0 * dt + (ts0 - u0) * omd * tau_c
+            t1 = u1 * dt + (ts1 - u1) * omd * tau_c
+            t2 = u2 * dt + (ts2 - u2) * omd * tau_c
+            ts0 = u0 + (ts0 - u0) * decay
+            ts1 = u1 + (ts1 - u1) * decay
+            ts2 = u2 + (ts2 - u2) * decay
         else:
-            for c in range(3):
-                tmp[c] = integ[j, 3, c]
-        w0 = integ[j, 0, 0]
-        w1 = integ[j, 0, 1]
-        w2 = integ[j, 0, 2]
-        for c in range(3):
-            dth_out[j, c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
-                             + sm_b[c, 0] * integ[j, 2, 0] + sm_b[c, 1] * integ[j, 2, 1] + sm_b[c, 2] * integ[j, 2, 2]
-                             + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                             + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-            dv_out[j, c] = (am[c, 0] * integ[j, 1, 0] + am[c, 1] * integ[j, 1, 1] + am[c, 2] * integ[j, 1, 2]
-                            + ba[c] * dt + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+            t0 = u0
+            t1 = u1
+            t2 = u2
+        w0 = integ[j, 0, 0]; w1 = integ[j, 0, 1]; w2 = integ[j, 0, 2]
+        f0 = integ[j, 1, 0]; f1 = integ[j, 1, 1]; f2 = integ[j, 1, 2]
+        b0 = integ[j, 2, 0]; b1 = integ[j, 2, 1]; b2 = integ[j, 2, 2]
+        dth_out[j, 0] = (g00 * w0 + g01 * w1 + g02 * w2 + bg0 + s00 * b0 + s01 * b1 + s02 * b2
+                         + h00 * t0 + h01 * t1 + h02 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+        dv_out[j, 0] = (a00 * f0 + a01 * f1 + a02 * f2 + ba0 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+        dth_out[j, 1] = (g10 * w0 + g11 * w1 + g12 * w2 + bg1 + s10 * b0 + s11 * b1 + s12 * b2
+                         + h10 * t0 + h11 * t1 + h12 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+        dv_out[j, 1] = (a10 * f0 + a11 * f1 + a12 * f2 + ba1 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+        dth_out[j, 2] = (g20 * w0 + g21 * w1 + g22 * w2 + bg2 + s20 * b0 + s21 * b1 + s22 * b2
+                         + h20 * t0 + h21 * t1 + h22 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
+        dv_out[j, 2] = (a20 * f0 + a21 * f1 + a22 * f2 + ba2 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+    tau_state[0] = ts0
+    tau_state[1] = ts1
+    tau_state[2] = ts2
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -604,6 +659,26 @@ def _about_axis(a0, a1, a2, x0, x1, x2, c, s):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _in_turn_frame(v, x0, x1, x2, k0, k1, k2, turning, a0, a1, a2, c, s, dth):
+    """Base-frame vector v (0 rate, 1 specific force, 2 field, 3 gravity direction) in the
+    turn frame: the coil's field ``k`` added to the field, turned by R(a, -theta) (cosine
+    ``c``, sine ``s``) in a turn, the gimbal's own rate ``dth`` along a added to the rate.
+    Scalars only."""
+    if v == 2:
+        x0 += k0
+        x1 += k1
+        x2 += k2
+    if not turning:
+        return x0, x1, x2
+    y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, c, s)
+    if v == 0:
+        y0 += a0 * dth
+        y1 += a1 * dth
+        y2 += a2 * dth
+    return y0, y1, y2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _sincos_near(x, sr, cr, dx):
     """(sin x, cos x) from those of a reference angle ``x - dx`` (sr, cr): Taylor series of
     the small step dx to dx^9 / dx^10 (truncation below 1e-20 relative for |dx| <= 0.05),
@@ -658,6 +733,32 @@ def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
 
 
 @numba.njit(cache=True, nogil=True)
+def _node_scratch(nc):
+    """Working space of a node's state (the kernels' own, one set a call): phasors of the
+    ``nc`` components, channels, sines and cosines, attitude, rate and its derivative,
+    displacement, velocity, acceleration, base-frame vectors, quaternion."""
+    return (np.zeros((max(nc, 1), 2)), np.zeros((6, 3)), np.zeros((3, 2)), np.empty((1, 3, 3)), np.empty((1, 3)),
+            np.empty((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.empty((1, 4, 3)),
+            np.empty((1, 4)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n):
+    """A base that turns about a fixed centre with the IMU on it (a turntable base without
+    lever arm): the IMU stays at the site, its n-frame vectors are the site's, computed once
+    by the same formulas (so the same numbers). ``(fixed, vectors (4, 3))``."""
+    fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
+    vn0 = np.zeros((4, 3))
+    if fixed:
+        z = np.zeros((1, 3))
+        vb = np.empty((1, 4, 3))
+        _vectors_of(np.eye(3).reshape(1, 3, 3), z, z, z, z, z, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n,
+                    vb, 0)
+        vn0[:, :] = vb[0]
+    return fixed, vn0
+
+
+@numba.njit(cache=True, nogil=True)
 def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
                       ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, vec0, q_nb0, anchors, steps,
                       offsets, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
@@ -689,38 +790,14 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
     if seg < 0:
         seg = 0
     b0 = k0 // PHASOR_BLOCK
-    P = np.zeros((max(nc, 1), 2))
-    ch = np.zeros((6, 3))
-    sc = np.zeros((3, 2))
+    P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
     sce = np.zeros((3, 2))
-    smat = np.empty((1, 3, 3))
-    sw = np.empty((1, 3))
-    sdw = np.empty((1, 3))
-    spos = np.zeros((1, 3))
-    svel = np.zeros((1, 3))
-    sacc = np.zeros((1, 3))
-    vb = np.empty((1, 4, 3))
     vb[:] = vec0[0]
-    qe = np.empty((1, 4))
     acc = np.zeros((4, 3))
     tot = np.zeros((4, 3))
     nq = gl_x.shape[0]
     nch = 6 if bkind == 1 else 3
-    # a base that turns about a fixed centre with the IMU on it (a turntable base without lever
-    # arm): the IMU stays at the site, its n-frame vectors are the site's (computed once, by
-    # the same formulas, so the same numbers)
-    centre_fixed = bkind == 2 and lever[0] == 0.0 and lever[1] == 0.0 and lever[2] == 0.0
-    vn0 = np.zeros((4, 3))
-    if centre_fixed:
-        for a in range(3):
-            for c in range(3):
-                smat[0, a, c] = 1.0 if a == c else 0.0
-            sw[0, a] = 0.0
-            sdw[0, a] = 0.0
-        _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
-        for v in range(4):
-            for c in range(3):
-                vn0[v, c] = vb[0, v, c]
+    centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     qn0 = q_nb0[0]; qn1 = q_nb0[1]; qn2 = q_nb0[2]; qn3 = q_nb0[3]
     for j in range(m):
         k = k0 + j
@@ -826,23 +903,9 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                                              prof_angle)
                             s, cth = _sincos_near(th, sr, cr, th - th_r)
                         for v in range(4):
-                            x0 = vb[0, v, 0]
-                            x1 = vb[0, v, 1]
-                            x2 = vb[0, v, 2]
-                            if v == 2:
-                                x0 += coil_b[seg, 0]
-                                x1 += coil_b[seg, 1]
-                                x2 += coil_b[seg, 2]
-                            if turning:
-                                y0, y1, y2 = _about_axis(a0, a1, a2, x0, x1, x2, cth, s)
-                                if v == 0:
-                                    y0 += a0 * dth
-                                    y1 += a1 * dth
-                                    y2 += a2 * dth
-                            else:
-                                y0 = x0
-                                y1 = x1
-                                y2 = x2
+                            y0, y1, y2 = _in_turn_frame(v, vb[0, v, 0], vb[0, v, 1], vb[0, v, 2], coil_b[seg, 0],
+                                                        coil_b[seg, 1], coil_b[seg, 2], turning, a0, a1, a2, cth, s,
+                                                        dth)
                             acc[v, 0] += wq * y0
                             acc[v, 1] += wq * y1
                             acc[v, 2] += wq * y2
@@ -880,6 +943,199 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
         q_out[j, 3] = w3
         lab_out[j] = seg_labels[seg] if seg == seg_first else -1
         turn_out[j] = seg_turn[seg]
+
+
+# ---------------------------------------------------------------------------- block Chebyshev
+
+#: the relative error the block interpolant's a-priori bound must meet (below round-off)
+CHEB_TOL = 2.0 ** -53
+
+
+# the physics of a node, inlined into _cheb_block: a call with arrays costs numba atomic
+# reference counts on each (several hundred ns a node); inlined, they are pruned
+_moored_inl = numba.njit(cache=True, nogil=True, inline="always")(_moored_from_channels.py_func)
+_wobble_inl = numba.njit(cache=True, nogil=True, inline="always")(_wobble_from_channels.py_func)
+_vectors_inl = numba.njit(cache=True, nogil=True, inline="always")(_vectors_of.py_func)
+_channels_inl = numba.njit(cache=True, nogil=True, inline="always")(_channels.py_func)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cheb_block(kb, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift, mean, hm,
+                lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc, smat, sw, sdw,
+                spos, svel, sacc, vb, qe, X):
+    """The exact base physics at the block's Chebyshev nodes: ``X[k]`` = (w_ib_b, f_b, B_b,
+    u_b, q_nb) at ``kb dt + cheb_tau[k]``, the channels from the phasors at sample kb (the
+    block's first) times ``cheb_off[k]`` (``exp(i omega cheb_tau[k])``), the state and vectors
+    by the one-pass kernel's formulas (:func:`_moored_from_channels` or
+    :func:`_wobble_from_channels`, :func:`_vectors_of`), the quaternion of ``mat_nb`` with its
+    sign kept continuous along the block."""
+    nc = camp.shape[0]
+    nch = 6 if bkind == 1 else 3
+    bb = kb // PHASOR_BLOCK - ab0
+    r = kb - (kb // PHASOR_BLOCK) * PHASOR_BLOCK
+    for i in range(nc):
+        P[i, 0] = anchors[bb, i, 0] * steps[r, i, 0] - anchors[bb, i, 1] * steps[r, i, 1]
+        P[i, 1] = anchors[bb, i, 0] * steps[r, i, 1] + anchors[bb, i, 1] * steps[r, i, 0]
+    t_b = kb * dt
+    for k in range(cheb_tau.shape[0]):
+        t = t_b + cheb_tau[k]
+        # the channels at the node: the block's phasors times the node's offsets
+        _channels_inl(P, ch, k, 0.0, True, False, steps, cheb_off, camp, comega, cstart, cdrift, t, nch)
+        for c in range(3):
+            sc[c, 0], sc[c, 1] = _sincos(ch[c, 0])
+        if bkind == 1:
+            _moored_inl(ch, sc, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
+        else:
+            _wobble_inl(ch, sc, mean, 0, smat, sw, sdw)
+        if centre_fixed:
+            for a in range(3):
+                for v in range(4):
+                    vb[0, v, a] = smat[0, 0, a] * vn0[v, 0] + smat[0, 1, a] * vn0[v, 1] + smat[0, 2, a] * vn0[v, 2]
+                vb[0, 0, a] += sw[0, a]
+        else:
+            _vectors_inl(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, vb, 0)
+        for v in range(4):
+            for a in range(3):
+                X[k, 3 * v + a] = vb[0, v, a]
+        _quat(smat, 0, qe, 0)
+        sg = 1.0
+        if k > 0 and (qe[0, 0] * X[k - 1, 12] + qe[0, 1] * X[k - 1, 13] + qe[0, 2] * X[k - 1, 14]
+                      + qe[0, 3] * X[k - 1, 15]) < 0.0:
+            sg = -1.0
+        for a in range(4):
+            X[k, 12 + a] = sg * qe[0, a]
+
+
+@numba.njit(cache=True, nogil=True)
+def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t, ph_c, prof_idx,
+                prof_dur, prof_angle, X):
+    """The block's node values in b (:func:`_cheb_block`) turned into the integrand in s and the
+    attitude ``q_ns``, in place, for a block inside the stop or constant-rate turn ``seg``:
+    ``w_is_s = mat_s0b R(a, -theta) w_ib_b + mat_s0b a theta'``, ``f_s``, ``B_s`` (the coil's
+    field added in b), ``u_s`` likewise, ``q_ns = q_nb q(a, theta) q_bs0`` (sign continuous)."""
+    a0 = axes[seg, 0]
+    a1 = axes[seg, 1]
+    a2 = axes[seg, 2]
+    turning = kinds[seg] != 0
+    p0 = q_bs0[seg, 0]; p1 = q_bs0[seg, 1]; p2 = q_bs0[seg, 2]; p3 = q_bs0[seg, 3]
+    for k in range(cheb_tau.shape[0]):
+        th, dth = _angle(seg, -1, t_b + cheb_tau[k], t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                         prof_angle)
+        c = 1.0
+        s = 0.0
+        g0 = p0; g1 = p1; g2 = p2; g3 = p3
+        if turning:
+            c = math.cos(th)
+            s = math.sin(th)
+            sh = math.sin(0.5 * th)
+            chh = math.cos(0.5 * th)
+            g0, g1, g2, g3 = _qmul(chh, a0 * sh, a1 * sh, a2 * sh, p0, p1, p2, p3)
+        for v in range(4):
+            y0, y1, y2 = _in_turn_frame(v, X[k, 3 * v], X[k, 3 * v + 1], X[k, 3 * v + 2], coil_b[seg, 0],
+                                        coil_b[seg, 1], coil_b[seg, 2], turning, a0, a1, a2, c, s, dth)
+            for cc in range(3):
+                X[k, 3 * v + cc] = mat_bs0[seg, 0, cc] * y0 + mat_bs0[seg, 1, cc] * y1 + mat_bs0[seg, 2, cc] * y2
+        w0, w1, w2, w3 = _qmul(X[k, 12], X[k, 13], X[k, 14], X[k, 15], g0, g1, g2, g3)
+        if k > 0 and w0 * X[k - 1, 12] + w1 * X[k - 1, 13] + w2 * X[k - 1, 14] + w3 * X[k - 1, 15] < 0.0:
+            w0 = -w0; w1 = -w1; w2 = -w2; w3 = -w3
+        X[k, 12] = w0
+        X[k, 13] = w1
+        X[k, 14] = w2
+        X[k, 15] = w3
+
+
+@numba.njit(cache=True, nogil=True)
+def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
+                ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
+                cheb_tau, w_int, w_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
+                field_n, integ_out, q_out, lab_out, turn_out, direct):
+    """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
+    (2) from a block Chebyshev interpolant of the integrand in s and the attitude.
+
+    Block b holds the samples ``b S .. b S + S - 1`` (aligned to the run, not to the chunk);
+    the exact physics is evaluated at its N Chebyshev points (:func:`_cheb_block`), the gimbal
+    of a stop or constant-rate turn applied there (:func:`_to_s_frame`, ``X`` (N, 16)); a
+    whole sample inside that segment takes the integral of the interpolant over the sample
+    (``w_int[r] @ X``) and its attitude at the sample end (``w_end[r] @ X``, normalised), the
+    block's rows by two BLAS products. The samples a segment or phase boundary cuts and those
+    of a ramped turn are left to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors``
+    and ``steps`` are its block phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and
+    the degree are chosen so that the interpolant is exact to below round-off
+    (:func:`chebyshev_plan`). Each sample depends only on its block: the result does not
+    depend on chunks or threads."""
+    nseg = t0s.shape[0]
+    nc = camp.shape[0]
+    nn = cheb_tau.shape[0]
+    seg = np.searchsorted(t0s, k0 * dt, side="right") - 1
+    if seg < 0:
+        seg = 0
+    P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
+    X = np.zeros((nn, 16))
+    Xs = np.zeros((nn, 16))
+    XI = np.zeros((nn, 12))
+    XQ = np.zeros((nn, 4))
+    YI = np.zeros((S, 12))
+    YQ = np.zeros((S, 4))
+    centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
+    cur = -1
+    sseg = -1
+    j = 0
+    while j < m:
+        k = k0 + j
+        while seg + 1 < nseg and t0s[seg + 1] <= k * dt:
+            seg += 1
+        if not _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
+            # cut by a boundary or in a ramped turn: left to the direct kernel
+            direct[j] = True
+            j += 1
+            continue
+        direct[j] = False
+        blk = k // S
+        if blk != cur:
+            cur = blk
+            sseg = -1
+            _cheb_block(blk * S, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift,
+                        mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc,
+                        smat, sw, sdw, spos, svel, sacc, vb, qe, X)
+        if sseg != seg:
+            # the integrand in s of this segment over the block (a turn's angle rate x t
+            # continued beyond the segment), the block's integrals and end attitudes at once
+            # (BLAS: the same shapes every block and segment, so the same bits for any chunking)
+            sseg = seg
+            for kk in range(nn):
+                for c in range(16):
+                    Xs[kk, c] = X[kk, c]
+            _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
+                        ph_c, prof_idx, prof_dur, prof_angle, Xs)
+            for kk in range(nn):
+                for c in range(12):
+                    XI[kk, c] = Xs[kk, c]
+                for c in range(4):
+                    XQ[kk, c] = Xs[kk, 12 + c]
+            YI = np.dot(w_int, XI)
+            YQ = np.dot(w_end, XQ)
+        r = k - blk * S
+        for v in range(4):
+            integ_out[j, v, 0] = YI[r, 3 * v]
+            integ_out[j, v, 1] = YI[r, 3 * v + 1]
+            integ_out[j, v, 2] = YI[r, 3 * v + 2]
+        w0 = YQ[r, 0]; w1 = YQ[r, 1]; w2 = YQ[r, 2]; w3 = YQ[r, 3]
+        f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
+        if w0 < 0.0:
+            f = -f
+        q_out[j, 0] = w0 * f
+        q_out[j, 1] = w1 * f
+        q_out[j, 2] = w2 * f
+        q_out[j, 3] = w3 * f
+        lab_out[j] = seg_labels[seg]
+        turn_out[j] = seg_turn[seg]
+        j += 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
+    """Whether sample k (in segment ``seg``) lies whole inside a stop or a constant-rate turn."""
+    return (kinds[seg] == 0 or prof_idx[seg] < 0) and (seg + 1 >= nseg or (k + 1) * dt <= t0s[seg] + durs[seg])
 
 
 # ---------------------------------------------------------------------------- the driver
@@ -926,6 +1182,118 @@ def _channel_tables(base):
     return bkind, amp, omega, phase, start, drift, c(mean, dtype=float), c(hm, dtype=float)
 
 
+def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0):
+    """A-priori bound on the relative error of the degree-n Chebyshev interpolant of the
+    base-frame vectors and base quaternion over a block of half-length ``half`` (s) for the
+    Bernstein ellipse parameter ``rho`` (Trefethen, ATAP Thm 8.2: ``4 M rho^-n / (rho - 1)``
+    for f analytic in the ellipse with ``|f| <= M`` there). On the ellipse
+    ``|Im t| <= y = half (rho - 1/rho) / 2``; a sinusoid ``A sin(w t + p)`` grows by at most
+    ``cosh(w y)``, its imaginary part is at most ``A sinh(w y)``, so the sine and cosine of an
+    angle channel grow by at most ``cosh(Theta_c)``, ``Theta_c = sum A sinh(w y) + |drift| y``
+    (half angles for the quaternion: less). Every component of the vectors is a sum of at
+    most a few terms each the product of at most three attitude factors (sine or cosine of
+    each angle: ``prod_c cosh(Theta_c)``, counted three times over for the rate, lever-arm and
+    Coriolis products) and at most two rates or one acceleration of a channel (each within
+    ``cosh(w_max y)`` of its size on the real line), times smooth functions of latitude and
+    height: ``M <= 16 (prod_c cosh Theta_c)^3 cosh(w_max y)^3`` relative to the vector's size."""
+    rho = np.asarray(rho, dtype=float)
+    y = half * (rho - 1.0 / rho) / 2.0
+    with np.errstate(over="ignore"):
+        theta = [np.sum(amp[start[c]:start[c + 1], None] * np.sinh(np.multiply.outer(omega[start[c]:start[c + 1]], y)),
+                        axis=0) + abs(float(drift[c])) * y for c in range(3)]
+    theta.append(abs(gimbal_rate) * y)
+    w_max = max(float(np.max(omega)) if omega.size else 0.0, abs(gimbal_rate))
+    log_m = math.log(8.0) + 2.0 * sum(_log_cosh(x) for x in theta) + 2.0 * _log_cosh(w_max * y)
+    return np.exp(np.minimum(math.log(4.0) + log_m - n * np.log(rho) - np.log(rho - 1.0), 700.0))
+
+
+def _log_cosh(x):
+    x = np.abs(x)
+    return x + np.log1p(np.exp(-2.0 * x)) - math.log(2.0)
+
+
+#: the cost model of :func:`chebyshev_plan`, ns on the reference machine (bench_kinematics):
+#: one exact node (plus per component), one node of a sample's products (BLAS), and the
+#: sample a segment boundary cuts (the node path)
+_NODE_NS = (500.0, 5.0)
+_DOT_NS = 3.0
+_CUT_NS = 1500.0
+
+
+def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40):
+    """The block (samples ``S``) and node count (``N``) of the block Chebyshev interpolant for
+    a base of sinusoids, ``(S, N, bound)``, or None when no block length meets
+    :data:`CHEB_TOL` with at most ``max_nodes`` nodes cheaper than evaluating the physics at
+    every quadrature node. Among block lengths of 0.25 to 8 s, the cheapest by a cost model
+    (exact nodes a sample ``N / S``, the per-sample products ``N``, at each segment boundary
+    a cut sample and a block's products more) whose bound (:func:`chebyshev_bound`,
+    minimised over the ellipse) is below the tolerance."""
+    node = _NODE_NS[0] + _NODE_NS[1] * omega.size
+    best = None
+    rhos = np.geomspace(1.5, 200.0, 60)
+    ns = np.arange(4, max_nodes)
+    for secs in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+        S = int(round(secs / dt))
+        if S < 1:
+            continue
+        # the bound for every degree n and ellipse rho at once (chebyshev_bound is linear in n in logs)
+        b1 = chebyshev_bound(amp, omega, start, drift, 0.5 * S * dt, 0, rhos, gimbal_rate)
+        with np.errstate(divide="ignore", over="ignore"):
+            b = np.min(np.log(b1)[None, :] - ns[:, None] * np.log(rhos)[None, :], axis=1)
+        ok = np.flatnonzero(b <= math.log(CHEB_TOL))
+        if ok.size:
+            N = int(ns[ok[0]]) + 1
+            cost = node * N / S + _DOT_NS * N + (_CUT_NS + _DOT_NS * N * S) / seg_samples
+            if best is None or cost < best[0]:
+                best = (cost, S, N, float(np.exp(b[ok[0]])))
+    if best is None or best[0] >= 4.0 * node:
+        return None
+    return best[1], best[2], best[3]
+
+
+def _lagrange_rows(tau, nodes, bary):
+    """Rows of the Lagrange basis of ``nodes`` at the points ``tau`` (barycentric, 2nd kind)."""
+    d = tau[:, None] - nodes[None, :]
+    hit = d == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = bary[None, :] / d
+        r = r / r.sum(axis=1, keepdims=True)
+    rows = np.where(hit.any(axis=1, keepdims=True), hit.astype(float), r)
+    return np.ascontiguousarray(rows)
+
+
+@functools.lru_cache(maxsize=None)
+def _legendre_rule(n):
+    """Gauss-Legendre nodes and weights of n points (numpy's, once a process)."""
+    return np.polynomial.legendre.leggauss(n)
+
+
+class _ChebTables:
+    """The tables of :func:`cheb_kernel` for a block of ``S`` samples and ``N`` Chebyshev points
+    of the second kind (``tau_k = S dt sin^2(pi k / (2 (N - 1)))`` from the block start): the
+    integral of each Lagrange basis polynomial over each sample of the block (Gauss-Legendre
+    of N/2 + 1 points: exact for their degree; the basis by the barycentric formula), its
+    value at each sample end, and the components' phasor offsets ``exp(i omega tau_k)``."""
+
+    def __init__(self, S, N, dt, omega):
+        n = N - 1
+        k = np.arange(N)
+        self.S, self.N = S, N
+        self.tau = np.ascontiguousarray(S * dt * np.sin(0.5 * np.pi * k / n) ** 2)
+        self.tau[-1] = S * dt
+        bary = (-1.0) ** k
+        bary[0] *= 0.5
+        bary[-1] *= 0.5
+        r = np.arange(S)
+        xg, wg = _legendre_rule(N // 2 + 1)
+        tg = ((r[:, None] + 0.5) + 0.5 * xg[None, :]) * dt
+        lg = _lagrange_rows(tg.ravel(), self.tau, bary).reshape(S, len(xg), N)
+        self.w_int = np.ascontiguousarray(np.einsum("g,rgk->rk", 0.5 * dt * wg, lg))
+        self.w_end = _lagrange_rows((r + 1.0) * dt, self.tau, bary)
+        ph = np.multiply.outer(self.tau, omega)
+        self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
+
+
 class _Phasors:
     """The phasor tables of :func:`quadrature_kernel` for one run: ``exp(i omega j dt)`` for
     ``j = 0 .. PHASOR_BLOCK`` (``steps``), the Gauss-Legendre node offsets, and the block
@@ -937,22 +1305,35 @@ class _Phasors:
         self.steps = np.ascontiguousarray(np.stack([np.cos(omega * j), np.sin(omega * j)], -1))
         off = (1.0 + GL_X)[:, None] * (0.5 * dt)
         self.offsets = np.ascontiguousarray(np.stack([np.cos(omega * off), np.sin(omega * off)], -1))
-        self.anchors = [np.stack([np.cos(phase), np.sin(phase)], -1)]
+        self.table = np.ascontiguousarray(np.stack([np.cos(phase), np.sin(phase)], -1)[None])
         self.first = 0
 
     def anchors_for(self, b0, b1):
         """Anchors of blocks b0 .. b1 (b0 never decreasing), ``(b1 - b0 + 1, n_components, 2)``."""
-        st = self.steps[PHASOR_BLOCK]
-        while self.first + len(self.anchors) <= b1:
-            a = self.anchors[-1]
-            nxt = np.stack([a[:, 0] * st[:, 0] - a[:, 1] * st[:, 1], a[:, 0] * st[:, 1] + a[:, 1] * st[:, 0]], -1)
-            self.anchors.append(nxt / np.hypot(nxt[:, 0], nxt[:, 1])[:, None])
-        out = np.ascontiguousarray(np.stack(self.anchors[b0 - self.first:b1 - self.first + 1]))
-        drop = b0 - self.first                  # blocks before b0 are done: keep memory bounded
-        if drop > 0:
-            del self.anchors[:drop]
-            self.first = b0
-        return out
+        have = self.first + len(self.table)
+        if have <= b1:
+            # blocks before b0 are done (keep memory bounded); the last one made carries on
+            first = min(max(b0, self.first), have - 1)
+            keep = self.table[first - self.first:]
+            new = np.empty((b1 + 1 - first, self.table.shape[1], 2))
+            new[:len(keep)] = keep
+            _carry_anchors(self.steps[PHASOR_BLOCK], new, len(keep))
+            self.first, self.table = first, new
+        return self.table[b0 - self.first:b1 - self.first + 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _carry_anchors(st, tab, start):
+    """``tab[b] = tab[b - 1] exp(i omega B dt)`` for b >= start, normalised to unit modulus."""
+    for b in range(start, tab.shape[0]):
+        for i in range(tab.shape[1]):
+            a0 = tab[b - 1, i, 0]
+            a1 = tab[b - 1, i, 1]
+            x = a0 * st[i, 0] - a1 * st[i, 1]
+            y = a0 * st[i, 1] + a1 * st[i, 0]
+            h = math.hypot(x, y)
+            tab[b, i, 0] = x / h
+            tab[b, i, 1] = y / h
 
 
 def _base_arrays(base, t, lever):
@@ -976,7 +1357,9 @@ def _base_arrays(base, t, lever):
 class QuadraturePath:
     """The simulator's general path for one run: ``ideal(k0, m, integ, q, lab, turn)`` fills the
     ideal integrals, end attitudes, labels and turn numbers of samples k0 .. k0+m-1 (chunks in
-    order). A static base, a moored ship and a turntable base take the one-pass
+    order). A moored ship and a turntable base take the block Chebyshev :func:`cheb_kernel`
+    where its bound holds (``plan``: block samples, points, bound; None otherwise or with
+    ``method="direct"``); a static base, and those, else the one-pass
     :func:`quadrature_kernel`; any other :class:`rins_cal.motion.BaseMotion` the node arrays
     (:func:`nodes_kernel`, its ``state`` at the nodes, :func:`base_vectors_kernel`,
     :func:`ideal_kernel`). ``threads`` 2: each chunk in two halves on two threads (the
@@ -986,7 +1369,10 @@ class QuadraturePath:
     ``vecs_b`` the static base's vectors (w_ie, -g, B, unit g direction, in b) and ``mat_nb``
     its attitude (used when ``base`` is None); ``site`` and ``field_n`` the truth of a moving base."""
 
-    def __init__(self, timeline, tabs, base, vecs_b, mat_nb, lever, site, field_n, dt, chunk, threads):
+    def __init__(self, timeline, tabs, base, vecs_b, mat_nb, lever, site, field_n, dt, chunk, threads,
+                 method="auto"):
+        if method not in ("auto", "direct"):
+            raise ValueError(f"method must be 'auto' or 'direct', got {method!r}")
         self.tl, self.base, self.dt = timeline, base, dt
         self.tabs = tabs
         self.kinds = timeline.kind.astype(np.int8)
@@ -1023,6 +1409,15 @@ class QuadraturePath:
             start, drift, mean, hm = np.zeros(7, dtype=np.int64), np.zeros(6), np.eye(3), np.eye(3)
             self.phasors = _Phasors(omega, amp, dt)
         self.ch_args = (amp, omega, start, drift, mean, hm)
+        # a moored ship or a turntable base: the block Chebyshev interpolant where its bound holds
+        self.plan = None
+        if self.channels is not None and method == "auto":
+            const = (self.kinds != 0) & (tabs[0] < 0)
+            rate = float(np.max(np.abs(timeline.rate[const]))) if np.any(const) else 0.0
+            seg_samples = float(np.mean(timeline.duration)) / dt if len(timeline) else np.inf
+            self.plan = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+            if self.plan is not None:
+                self.cheb = _ChebTables(self.plan[0], self.plan[1], dt, omega)
         if not self.fused:
             prof_idx, ph_start, ph_n, ph_t = tabs[:4]
             bnd = [timeline.t0]
@@ -1043,10 +1438,82 @@ class QuadraturePath:
                            np.empty((cap, 4, 3)))
         return self.arrays
 
+    def _cheb_tabs(self):
+        """The read-only arrays of :func:`cheb_kernel`, one copy for each thread: numba counts
+        references to the arrays a kernel passes to its helpers with atomic operations, and on
+        arrays both threads share those cost more than the arithmetic."""
+        if getattr(self, "_tabs", None) is None:
+            tl, cb = self.tl, self.cheb
+            prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
+            amp, omega, start, drift, mean, hm = self.ch_args
+            timeline = (tl.t0, tl.duration, self.kinds, tl.rate, self.axes, self.mat_bs0, self.q_bs0, self.coil,
+                        ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle, self.labels, self.turns)
+            tables = (self.phasors.steps, cb.off, cb.tau, cb.w_int, cb.w_end, amp, omega, start, drift, mean, hm,
+                      self.lever)
+            # the field; the direct kernel's steps, offsets, static vectors and attitude, rule
+            rest = (self.geo[6], self.phasors.steps, self.phasors.offsets, self.vec0, self.q_nb0, GL_X, GL_W)
+            self._tabs = [tuple(tuple(np.ascontiguousarray(x).copy() for x in grp) for grp in (timeline, tables, rest))
+                          for _ in range(2)]
+        return self._tabs
+
+    def start(self, k0, m, integ, q, lab, turn, share=0.5):
+        """:meth:`ideal` in two steps: the first ``share`` of the samples (at a block boundary)
+        starts on the second thread now; the returned ``finish()`` computes the rest on the
+        calling thread and waits for both. Between the two the caller may do other work (the
+        previous chunk's sensor errors): the ideal increments then overlap it. The same data
+        as :meth:`ideal` for any ``share``. Without a second thread, or off the block Chebyshev
+        path, ``finish()`` does all of it."""
+        if self.plan is None or self.gpool is None:
+            return lambda: self.ideal(k0, m, integ, q, lab, turn)
+        calls = self._cheb_calls(k0, m, integ, q, lab, turn, share)
+        futs = [self.gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+
+        def finish():
+            fn, *a = calls[-1]
+            fn(*a)
+            for f in futs:
+                f.result()
+        return finish
+
+    def _cheb_calls(self, k0, m, integ, q, lab, turn, share):
+        """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at a block
+        boundary near ``share`` of them (no block evaluated twice) with a second thread, else one."""
+        dt, S = self.dt, self.plan[0]
+        ab0 = ((k0 // S) * S) // PHASOR_BLOCK
+        anchors = self.phasors.anchors_for(ab0, (k0 + m - 1) // PHASOR_BLOCK)
+        parts = [(0, m)]
+        if self.gpool is not None:
+            cut = -(-(k0 + int(m * share)) // S) * S - k0
+            if 0 < cut < m:
+                parts = [(0, cut), (cut, m)]
+        return [(self._cheb_part, i, k0 + a, b - a, ab0, anchors if i == len(parts) - 1 else anchors.copy(),
+                 integ[a:b], q[a:b], lab[a:b], turn[a:b]) for i, (a, b) in enumerate(parts)]
+
+    def _cheb_part(self, i, k0, m, ab0, anchors, integ, q, lab, turn):
+        """:func:`cheb_kernel` on samples k0 .. k0+m-1 with thread i's tables, then the direct
+        kernel on the runs of samples it leaves (cut by a boundary, ramped turns)."""
+        tl, tb, rest = self._cheb_tabs()[i]
+        direct = np.empty(m, dtype=np.bool_)
+        cheb_kernel(k0, m, self.dt, *tl, self.bkind, self.plan[0], ab0, anchors, *tb, *self.geo[:6], rest[0],
+                    integ, q, lab, turn, direct)
+        if not direct.any():
+            return
+        edges = np.flatnonzero(np.diff(np.concatenate([[False], direct, [False]]).astype(np.int8)))
+        steps, offsets, vec0, q_nb0, gl_x, gl_w = rest[1:]
+        amp, omega, start, drift, mean, hm, lever = tb[-7:]
+        for a, b in zip(edges[::2], edges[1::2]):
+            k = k0 + int(a)
+            quadrature_kernel(k, int(b - a), self.dt, *tl, self.bkind, vec0, q_nb0,
+                              anchors[k // PHASOR_BLOCK - ab0:], steps, offsets, amp, omega, start, drift, mean,
+                              hm, lever, *self.geo[:6], rest[0], gl_x, gl_w, integ[a:b], q[a:b], lab[a:b], turn[a:b])
+
     def ideal(self, k0, m, integ, q, lab, turn):
         tl, dt = self.tl, self.dt
         prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
         halves = [(0, m)] if self.gpool is None else [(0, m // 2), (m // 2, m)]
+        if self.plan is not None:
+            _halves(self.gpool, self._cheb_calls(k0, m, integ, q, lab, turn, 0.5))
+            return
         if self.fused:
             ph = self.phasors
             anchors = ph.anchors_for(k0 // PHASOR_BLOCK, (k0 + m - 1) // PHASOR_BLOCK)
