@@ -597,8 +597,10 @@ class EngineStore:
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             for k, a in arrays.items():
+                # np.asarray(order="C"), not np.ascontiguousarray: that makes a 0-d array 1-d,
+                # and an entry saved with the wrong shape is recomputed by every command
                 atomic_write(self.folder / f"{name}.{k}.npy",
-                             lambda fh, a=a: np.save(fh, np.ascontiguousarray(a), allow_pickle=False))
+                             lambda fh, a=a: np.save(fh, np.asarray(a, order="C"), allow_pickle=False))
         except OSError:  # a full or read-only cache folder: the numbers are computed anyway
             pass
 
@@ -659,8 +661,19 @@ class ResultCache:
             return None
 
     def save(self, case: Case, key: str, arrays: dict) -> None:
+        """Keep a finished row. An entry already there under the same key holds the same
+        numbers (the key covers everything they depend on): it is only marked as used (for
+        :meth:`prune`), not written again (each atomic write, with its fsync and rename,
+        cost a fresh budget about 30 ms a row on the project's machine)."""
+        p = self.path(case, key)
+        if p.is_file() and self.load(case, key) is not None:
+            try:
+                os.utime(p)
+                return
+            except OSError:
+                pass
         self.folder.mkdir(parents=True, exist_ok=True)
-        atomic_write(self.path(case, key), lambda fh: np.savez(fh, key=np.array(key), **arrays))
+        atomic_write(p, lambda fh: np.savez(fh, key=np.array(key), **arrays))
 
     def prune(self, max_files: int = 2000) -> int:
         """Delete the oldest entries beyond ``max_files``; returns how many were deleted."""
@@ -714,16 +727,7 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
             owner.append(i)
         tasks.append((_cov_task, (c, output_step, factory, store)))
         owner.append(i)
-    # the tasks that call the compiled noise kernels first (the order changes no number):
-    # with forked workers (TaskRunner "fork") this process runs them, and alone pays the
-    # first call's loading of numba's machinery, while the workers run the others
-    first = [k for k, (fn, a) in enumerate(tasks) if _uses_kernels(cases[owner[k]])]
-    order = first + sorted(set(range(len(tasks))) - set(first))
-    tasks, owner = [tasks[k] for k in order], [owner[k] for k in order]
-    # ... unless they are many: then the kernels are set up before the workers are forked,
-    # which inherit them, and every task may run anywhere
-    kernel_runs = runs * len({owner[k] for k in range(len(first))})
-    here = len(first) if kernel_runs <= _KERNEL_RUNS_HERE else 0
+    forks = bool(getattr(runner, "forks", False)) and bool(tasks)
     need = {i: sum(1 for o in owner if o == i) for i in todo}
     got: dict[int, list] = {i: [] for i in todo}
     t_start = {i: time.perf_counter() for i in todo}
@@ -738,8 +742,10 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     _DIGESTS.update(memo)
     try:
         with ctx, _blas_single_thread():
-            if getattr(runner, "forks", False) and tasks:
-                _warm([cases[i] for i in todo], output_step, factory, store, kernels=not here)
+            if forks:
+                # every engine and sensitivity built before the workers are forked: they inherit them
+                _warm([cases[i] for i in todo], output_step, factory, store)
+            tasks, owner, here = _kernel_tasks_first(tasks, owner, cases, runs, output_step, factory, store, forks)
             for k, result in runner.run(_call, tasks, **({"here": here} if isinstance(runner, TaskRunner) else {})):
                 i = owner[k]
                 got[i].append(result)
@@ -760,26 +766,47 @@ def evaluate(cases: Sequence[Case], *, runs: int, seed: int, runner=None, runs_p
     return rows  # type: ignore[return-value]
 
 
-def _uses_kernels(case: Case) -> bool:
-    """Whether the case's Monte Carlo samples white noise or processes (compiled kernels)."""
+def _uses_kernels(case: Case, engine=None) -> bool:
+    """Whether the case's Monte Carlo calls a compiled (numba) kernel: it samples processes,
+    or white noise on an engine that needs the compiled kernel for it (an irregular output
+    grid, :attr:`rins_cal.linear.LinearEngine.compiled_noise`; unknown engine: assumed)."""
     t = case.noise_table if case.param_cov is not None else case.table
-    return t.gyro_arw > 0 or t.accel_vrw > 0 or bool(t.processes())
+    if t.processes():
+        return True
+    return (t.gyro_arw > 0 or t.accel_vrw > 0) and bool(getattr(engine, "compiled_noise", True))
 
 
-#: Monte Carlo runs with white noise or processes up to which a budget on forked workers
-#: runs the tasks that call the compiled kernels in its own process (numba set up once,
-#: about 0.5 s, while the workers run the other tasks; the default budget has 100); beyond,
-#: the kernels are set up before the fork (the workers inherit them) and the tasks are
-#: shared. Changes no number, only where tasks run.
+#: Monte Carlo runs calling compiled kernels up to which a budget on forked workers runs
+#: them in its own process (numba imported and set up once, about a second on the 2-core
+#: machine, while the workers run the other tasks); beyond, the kernels are set up before
+#: the fork (the workers inherit them) and the tasks are shared. Changes no number, only
+#: where tasks run.
 _KERNEL_RUNS_HERE = 250
 
 
-def _warm(cases: Sequence[Case], output_step: float, factory, store=None, kernels: bool = False) -> None:
+def _kernel_tasks_first(tasks: list, owner: list, cases: Sequence[Case], runs: int, output_step: float, factory,
+                        store, forks: bool) -> tuple[list, list, int]:
+    """The tasks that call compiled kernels first (the order changes no number), and how
+    many of them this process keeps (``here``) with forked workers, whose engines are built
+    by then (:func:`_warm`); when they are many, their kernels are set up before the fork
+    instead. The default budget on a stored engine calls none (its white noise is numpy)."""
+    engines = {i: (_engine(cases[i].scenario, output_step, factory, store).engine if forks else None)
+               for i in set(owner)}
+    first = [k for k in range(len(tasks)) if _uses_kernels(cases[owner[k]], engines[owner[k]])]
+    order = first + sorted(set(range(len(tasks))) - set(first))
+    tasks, owner = [tasks[k] for k in order], [owner[k] for k in order]
+    kernel_runs = runs * len({owner[k] for k in range(len(first))})
+    here = len(first) if kernel_runs <= _KERNEL_RUNS_HERE else 0
+    if forks and first and not here:
+        _warm_kernels([cases[i] for i in dict.fromkeys(owner[:len(first)])], output_step, factory, store)
+    return tasks, owner, here
+
+
+def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
     """Before workers are forked (:attr:`rins_cal.parallel.TaskRunner.forks`): build every
     engine and sensitivity the cases need and the noise and process models (read from the
     engine store when it has them), so each worker inherits them instead of repeating the
-    work; with ``kernels``, also call the compiled kernels once (numba's set-up, inherited
-    too). Changes no number (the paths drawn here are thrown away)."""
+    work. Changes no number."""
     noise, procs = set(), set()
     for c in cases:
         slot = _engine(c.scenario, output_step, factory, store)
@@ -790,15 +817,23 @@ def _warm(cases: Sequence[Case], output_step: float, factory, store=None, kernel
         if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and (id(eng), tab.gyro_arw, tab.accel_vrw) not in noise:
             noise.add((id(eng), tab.gyro_arw, tab.accel_vrw))
             eng._noise_steps(tab.gyro_arw, tab.accel_vrw)
-            if kernels:
-                eng._noise_paths(tab.gyro_arw, tab.accel_vrw, [np.random.default_rng(0)])
         p = tab.processes()
         if p and (id(eng), p) not in procs:
             procs.add((id(eng), p))
-            pm = eng.process_model(p)
-            pm._output_steps()
-            if kernels:
-                pm.paths([np.random.default_rng(0)])
+            eng.process_model(p)._output_steps()
+
+
+def _warm_kernels(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
+    """Call the compiled kernels the cases' Monte Carlo needs once (numba's import and
+    set-up, inherited by workers forked afterwards); the paths drawn are thrown away."""
+    for c in cases:
+        eng, tab = _engine(c.scenario, output_step, factory, store).engine, c.table
+        if not hasattr(eng, "_noise_steps"):
+            continue
+        if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and getattr(eng, "compiled_noise", True):
+            eng._noise_paths(tab.gyro_arw, tab.accel_vrw, [np.random.default_rng(0)])
+        if tab.processes():
+            eng.process_model(tab.processes()).paths([np.random.default_rng(0)])
 
 
 class _nullctx:

@@ -129,6 +129,23 @@ _FIELD_CACHE: dict[str, list[float]] = {}
 
 
 def _ppigrf_version() -> str:
+    """ppigrf's installed version, read from the name of its ``.dist-info`` folder beside
+    the package (``importlib.metadata`` costs a fresh command 50-100 ms of imports and
+    scanning), else from ``importlib.metadata``."""
+    import importlib.util
+    import os
+    try:
+        spec = importlib.util.find_spec("ppigrf")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.origin:
+        site = os.path.dirname(os.path.dirname(spec.origin))
+        try:
+            found = [n[7:-10] for n in os.listdir(site) if n.startswith("ppigrf-") and n.endswith(".dist-info")]
+        except OSError:
+            found = []
+        if len(found) == 1:
+            return found[0]
     from importlib.metadata import PackageNotFoundError, version
     try:
         return version("ppigrf")

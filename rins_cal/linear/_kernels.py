@@ -1,4 +1,6 @@
-"""Compiled recursions of the linear engine (the only sequential loops)."""
+"""Compiled recursions of the linear engine (the only sequential loops), of its white noise
+and of the processes (:mod:`.process`). Imported at their first use: a budget on a stored
+engine needs none of them (the white-noise paths: :mod:`.recursion`)."""
 from __future__ import annotations
 
 import numba
@@ -100,3 +102,70 @@ def noise_covariance(phi, qd, wxx, c0, step, p_out):
                     s += tmp[a, c] * phi[k, b, c]
                 p_out[i + 1, a, b] = s
     return total
+
+
+@numba.njit(cache=True, nogil=True)
+def process_covariance(phi, qd, wxx, c0, step, p0, out, cdiag, var):
+    """P over the steps from P(0) = p0; position variances (in R0 units, scaled states 5, 6
+    times C) at the output nodes and the exact Int tr(C P C^T) (sum over pieces)."""
+    n = p0.shape[0]
+    p = p0.copy()
+    tmp = np.zeros((n, n))
+    total = 0.0
+    k = 0
+    for i in range(step.shape[0] + 1):
+        while k < out.shape[0] and out[k] == i:
+            var[k, 0] = cdiag[0] * cdiag[0] * p[5, 5]
+            var[k, 1] = cdiag[1] * cdiag[1] * p[6, 6]
+            k += 1
+        if i == step.shape[0]:
+            break
+        s = step[i]
+        acc = c0[s]
+        for a in range(n):
+            for b in range(n):
+                acc += wxx[s, a, b] * p[b, a]
+        total += acc
+        for a in range(n):
+            for b in range(n):
+                v = 0.0
+                for c in range(n):
+                    v += phi[s, a, c] * p[c, b]
+                tmp[a, b] = v
+        for a in range(n):
+            for b in range(a, n):
+                v = qd[s, a, b]
+                for c in range(n):
+                    v += tmp[a, c] * phi[s, b, c]
+                p[a, b] = v
+                p[b, a] = v
+    return total
+
+
+@numba.njit(cache=True, nogil=True)
+def process_paths(phi, sq, step, root0, z, out, ne):
+    """x(0) = root0 z[0]; x[i+1] = phi x[i] + sq z[i+1]; scaled dL, cos L dlon at the outputs."""
+    n = root0.shape[0]
+    x = np.zeros(n)
+    y = np.zeros(n)
+    for a in range(n):
+        v = 0.0
+        for b in range(n):
+            v += root0[a, b] * z[0, b]
+        x[a] = v
+    k = 0
+    for i in range(step.shape[0] + 1):
+        while k < out.shape[0] and out[k] == i:
+            ne[k, 0] = x[5]
+            ne[k, 1] = x[6]
+            k += 1
+        if i == step.shape[0]:
+            break
+        s = step[i]
+        for a in range(n):
+            v = 0.0
+            for b in range(n):
+                v += phi[s, a, b] * x[b] + sq[s, a, b] * z[i + 1, b]
+            y[a] = v
+        for a in range(n):
+            x[a] = y[a]

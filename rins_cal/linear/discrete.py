@@ -23,13 +23,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from .model import BASIS0, N_FORCED, N_INPUT, N_STATE, generator
 
 __all__ = ["PieceDynamics", "piece_dynamics", "NoiseStep", "noise_step", "output_gramian"]
 
 _NZ = N_INPUT                 # 40 input states
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """scipy.linalg.expm, imported at the first exponential (scipy.linalg costs about 0.3 s
+    of a fresh command that reads its engine from the store)."""
+    from scipy.linalg import expm
+    return expm(a)
 
 
 @dataclass
@@ -69,7 +75,7 @@ def piece_dynamics(f: np.ndarray, c: np.ndarray, rate: float, h: float, lam: flo
     van[:n, :n] = -a.T
     van[:n, n:] = ct.T @ ct
     van[n:, n:] = a
-    e = expm(van * h0)
+    e = _expm(van * h0)
     ea = e[n:, n:]
     w = ea.T @ e[:n, n:]
     for _ in range(halvings):
@@ -88,7 +94,7 @@ def output_gramian(f: np.ndarray, c: np.ndarray, h: float) -> np.ndarray:
     van[:n, :n] = -f.T
     van[:n, n:] = c.T @ c
     van[n:, n:] = f
-    e = expm(van * h)
+    e = _expm(van * h)
     w = e[n:, n:].T @ e[:n, n:]
     return 0.5 * (w + w.T)
 
@@ -114,12 +120,12 @@ def noise_step(f: np.ndarray, q: np.ndarray, c: np.ndarray, h: float) -> NoiseSt
     big[:nn, :nn] = np.kron(eye, f) + np.kron(f, eye)
     big[:nn, nn] = q.reshape(-1, order="F")
     big[nn + 1, :nn] = (c.T @ c).reshape(-1, order="F")
-    e = expm(big * h)
+    e = _expm(big * h)
     qd = e[:nn, nn].reshape(n, n, order="F")
     qd = 0.5 * (qd + qd.T)
     wxx = e[nn + 1, :nn].reshape(n, n, order="F")
     wxx = 0.5 * (wxx + wxx.T)
-    phi = expm(f * h)
+    phi = _expm(f * h)
     val, vec = np.linalg.eigh(qd)
     sq = vec * np.sqrt(np.clip(val, 0.0, None))[None, :]
     return NoiseStep(phi, qd, wxx, float(e[nn + 1, nn]), sq)

@@ -16,10 +16,10 @@ from ..scheme import Scheme, Timeline, load_scheme
 from ..sensors import N_PARAMS, PARAM_BLOCKS, ErrorTable, SensorErrors, prior_covariance, run_rng, to_vector
 from ..thermal_paper import crossing_times, reversed_axes
 from ..sources import processes as _processes
-from . import _kernels
 from .discrete import noise_step, piece_dynamics
 from .model import N_INPUT, N_STATE, ErrorModel
 from .process import ProcessCovariance, ProcessModel
+from .recursion import MAX_STRETCHES, noise_recursion, stretches
 
 __all__ = ["LinearEngine", "Sensitivity", "ErrorHistory", "NoiseCovariance", "MonteCarloResult",
            "CovarianceResult", "trms", "second_moment", "periodic_timeline"]
@@ -194,6 +194,13 @@ def second_moment(table: ErrorTable, turn_on: str = "mission") -> np.ndarray:
     return p
 
 
+def _sorted_unique(a: np.ndarray) -> np.ndarray:
+    """``np.unique(a)`` of a float array without NaN (numpy 2's ``np.unique`` imports
+    ``numpy.ma``, 30-70 ms of a fresh command)."""
+    a = np.sort(a)
+    return a[np.concatenate([[True], a[1:] != a[:-1]])]
+
+
 @functools.lru_cache(maxsize=32)
 def _one_cycle(scheme: Scheme) -> Timeline:
     return scheme.timeline(scheme.start_stop + scheme.period)
@@ -356,14 +363,14 @@ class LinearEngine:
         tl = self.timeline
         T = self.duration
         b = np.concatenate([tl.t0[tl.t0 < T - _TOL], self.t, [T]] + self._paper_cuts())
-        b = np.unique(b)
+        b = _sorted_unique(b)
         b = b[np.concatenate([[True], np.diff(b) > _TOL])]
         b[-1] = T
         gaps = np.diff(b)
         split = np.ceil(gaps / _MAX_PIECE - 1e-9).astype(np.int64)
         if np.any(split > 1):
             extra = [b[i] + gaps[i] * np.arange(1, k) / k for i, k in enumerate(split) if k > 1]
-            b = np.unique(np.concatenate([b] + extra))
+            b = _sorted_unique(np.concatenate([b] + extra))
         ta, h = b[:-1], np.diff(b)
         seg = tl.segment_of(ta + _TOL)
         offset = np.clip(ta - tl.t0[seg], 0.0, None)
@@ -464,7 +471,7 @@ class LinearEngine:
         sums_dd = np.zeros((nt, 3, 3))
         if key > 0:
             tau0 = self._mat_ns0.T @ m.u_n          # settled in the start attitude
-            _kernels.thermal_deltas(tau0, rho, np.ascontiguousarray(kappa), np.ascontiguousarray(taup0),
+            _kernels().thermal_deltas(tau0, rho, np.ascontiguousarray(kappa), np.ascontiguousarray(taup0),
                                     self._dyn, self._typ, delta, sums_delta, sums_dd)
         plan = self._finish_plan(key, dyn, phi, gamma, exp_part, delta, sums_delta, sums_dd)
         self._plans[key] = plan
@@ -534,7 +541,7 @@ class LinearEngine:
         for n0 in range(0, n, _CHUNK):
             n1 = min(n, n0 + _CHUNK)
             x = np.empty((n1 - n0 + 1, N_STATE, q))
-            _kernels.propagate(plan.phi, d, v, self._dyn[n0:n1], self._typ[n0:n1], plan.delta[n0:n1],
+            _kernels().propagate(plan.phi, d, v, self._dyn[n0:n1], self._typ[n0:n1], plan.delta[n0:n1],
                                xc0, x, s0, sd)
             lo, hi = np.searchsorted(self._out, [n0, n1 + 1])
             x_out[lo:hi] = x[self._out[lo:hi] - n0]
@@ -659,9 +666,23 @@ class LinearEngine:
         z = np.empty((len(rngs), m - 1, N_STATE))
         for i, r in enumerate(rngs):
             r.standard_normal(out=z[i])
+        if self._few_stretches:      # numpy (.recursion): no compiled kernel to load
+            return noise_recursion(steps["phi"], steps["sqrt_qd"], self._out_step, z)
         x = np.empty((len(rngs), m, N_STATE))
-        _kernels.noise_paths(steps["phi"], steps["sqrt_qd"], self._out_step, z, x)
+        _kernels().noise_paths(steps["phi"], steps["sqrt_qd"], self._out_step, z, x)
         return x
+
+    @functools.cached_property
+    def _few_stretches(self) -> bool:
+        """Whether the output intervals come in few stretches of equal length (a uniform
+        output grid: one), so that the noise paths are sampled by :mod:`.recursion`."""
+        return len(stretches(self._out_step)) <= MAX_STRETCHES
+
+    @property
+    def compiled_noise(self) -> bool:
+        """Whether sampling the white noise calls a compiled (numba) kernel: only on an
+        irregular output grid (see :mod:`.recursion`)."""
+        return not self._few_stretches
 
     def noise(self, gyro_arw: float, accel_vrw: float) -> NoiseCovariance:
         """Exact covariance of the white-noise errors and the exact E[mean square]."""
@@ -674,7 +695,7 @@ class LinearEngine:
         def compute():
             steps = self._noise_steps(gyro_arw, accel_vrw)
             p = np.empty((m, N_STATE, N_STATE))
-            total = _kernels.noise_covariance(steps["phi"], steps["qd"], steps["wxx"], steps["c0"],
+            total = _kernels().noise_covariance(steps["phi"], steps["qd"], steps["wxx"], steps["c0"],
                                               self._out_step, p)
             return {"p": p, "total": np.array(total)}
 
@@ -774,6 +795,14 @@ class LinearEngine:
 
 
 _STEP_FIELDS = ("phi", "sqrt_qd", "qd", "wxx", "c0")
+
+
+def _kernels():
+    """The compiled recursions (:mod:`._kernels`), imported at their first use: importing
+    numba and loading a cached kernel cost about a second of a fresh command, which a
+    budget on a stored engine does not need."""
+    from . import _kernels as k
+    return k
 #: held while an engine reads, computes and writes an entry of its store (re-entrant: an
 #: entry's computation may need another entry)
 _STORE_LOCK = threading.RLock()

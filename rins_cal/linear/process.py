@@ -46,7 +46,6 @@ import hashlib
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from ..rotation import skew
@@ -55,6 +54,12 @@ from .discrete import noise_step
 from .model import N_STATE
 
 __all__ = ["ProcessModel", "ProcessCovariance"]
+
+def _kernels():
+    """The compiled recursions, imported at their first use (as in :mod:`.engine`)."""
+    from . import _kernels as k
+    return k
+
 
 _K_GYRO = 1e-3         # b_n = _K_GYRO z (rad/s): keeps the entries of F of one order
 
@@ -174,7 +179,7 @@ class ProcessModel:
         def compute():
             phi, _, qd, wxx, c0, idx = self._output_steps()
             var = np.zeros((m, 2))
-            total = _covariance(phi, qd, wxx, c0, idx, self.p0, np.arange(m, dtype=np.int64),
+            total = _kernels().process_covariance(phi, qd, wxx, c0, idx, self.p0, np.arange(m, dtype=np.int64),
                                 eng.model.C[:, 5:7].diagonal().copy(), var)
             return {"var": var, "total": np.array(total)}
 
@@ -236,76 +241,9 @@ class ProcessModel:
         for r, g in enumerate(rngs):
             g.standard_normal(out=z)
             ne = np.empty((m, 2))
-            _paths(phi, root, idx, root0, z, every, ne)
+            _kernels().process_paths(phi, root, idx, root0, z, every, ne)
             res[r] = ne.T
         mdl = eng.model
         res[:, 0] *= mdl.rn
         res[:, 1] *= mdl.re
         return res
-
-
-@numba.njit(cache=True, nogil=True)
-def _covariance(phi, qd, wxx, c0, step, p0, out, cdiag, var):
-    """P over the steps from P(0) = p0; position variances (in R0 units, scaled states 5, 6
-    times C) at the output nodes and the exact Int tr(C P C^T) (sum over pieces)."""
-    n = p0.shape[0]
-    p = p0.copy()
-    tmp = np.zeros((n, n))
-    total = 0.0
-    k = 0
-    for i in range(step.shape[0] + 1):
-        while k < out.shape[0] and out[k] == i:
-            var[k, 0] = cdiag[0] * cdiag[0] * p[5, 5]
-            var[k, 1] = cdiag[1] * cdiag[1] * p[6, 6]
-            k += 1
-        if i == step.shape[0]:
-            break
-        s = step[i]
-        acc = c0[s]
-        for a in range(n):
-            for b in range(n):
-                acc += wxx[s, a, b] * p[b, a]
-        total += acc
-        for a in range(n):
-            for b in range(n):
-                v = 0.0
-                for c in range(n):
-                    v += phi[s, a, c] * p[c, b]
-                tmp[a, b] = v
-        for a in range(n):
-            for b in range(a, n):
-                v = qd[s, a, b]
-                for c in range(n):
-                    v += tmp[a, c] * phi[s, b, c]
-                p[a, b] = v
-                p[b, a] = v
-    return total
-
-
-@numba.njit(cache=True, nogil=True)
-def _paths(phi, sq, step, root0, z, out, ne):
-    """x(0) = root0 z[0]; x[i+1] = phi x[i] + sq z[i+1]; scaled dL, cos L dlon at the outputs."""
-    n = root0.shape[0]
-    x = np.zeros(n)
-    y = np.zeros(n)
-    for a in range(n):
-        v = 0.0
-        for b in range(n):
-            v += root0[a, b] * z[0, b]
-        x[a] = v
-    k = 0
-    for i in range(step.shape[0] + 1):
-        while k < out.shape[0] and out[k] == i:
-            ne[k, 0] = x[5]
-            ne[k, 1] = x[6]
-            k += 1
-        if i == step.shape[0]:
-            break
-        s = step[i]
-        for a in range(n):
-            v = 0.0
-            for b in range(n):
-                v += phi[s, a, b] * x[b] + sq[s, a, b] * z[i + 1, b]
-            y[a] = v
-        for a in range(n):
-            x[a] = y[a]
