@@ -38,14 +38,13 @@ asks for port 8787.
 """
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import sys
 import threading
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["TaskRunner", "default_workers", "LOCAL_SCHEDULERS"]
+__all__ = ["TaskRunner", "Background", "default_workers", "LOCAL_SCHEDULERS"]
 
 
 def default_workers() -> int:
@@ -73,6 +72,30 @@ def _run_batch(fn: Callable, args_list: list) -> list:
 def _worker_init() -> None:
     """A forked worker leaves Ctrl-C to its parent, which cancels the tasks."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class Background:
+    """``fn(*args)`` in a daemon thread, started at once; :meth:`result` waits for it and
+    returns its value or raises its exception. For work that releases the GIL (zlib, long
+    numpy operations) beside this thread's, in one process: the fit reads and reduces its
+    two sensor triads so."""
+
+    def __init__(self, fn: Callable, *args):
+        self._out = self._exc = None
+
+        def run():
+            try:
+                self._out = fn(*args)
+            except BaseException as exc:  # re-raised by result()
+                self._exc = exc
+        self._thread = threading.Thread(target=run, name="rins-cal-background", daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        if self._exc is not None:
+            raise self._exc
+        return self._out
 
 
 class TaskRunner:
@@ -137,6 +160,8 @@ class TaskRunner:
             from concurrent.futures import ThreadPoolExecutor
             self._pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="rins-cal")
             return self
+        import logging
+
         from distributed import Client, LocalCluster
 
         log = logging.getLogger("distributed")

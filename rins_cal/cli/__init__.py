@@ -178,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
-    _quiet_dask()
+    if getattr(args, "scheduler", "fork") not in ("fork", "local", "sync"):
+        _quiet_dask()            # Dask is used (logging's import is 10-15 ms of every other command)
     wrapped = not isinstance(sys.stdout, _PipeSafe)
     if wrapped:
         saved, sys.stdout = sys.stdout, _PipeSafe(sys.stdout)

@@ -67,13 +67,26 @@ def _quantities(args) -> dict:
     return out
 
 
+def _preload(*modules: str) -> None:
+    """Import ``modules`` in a background thread while this one reads the dataset (GTSAM's
+    import, a fifth of a second, holds the GIL; the read's CRC and NaN pass mostly does
+    not). An import that fails there is left to the command's own import to report."""
+    import importlib
+
+    from ..parallel import Background
+
+    def work():
+        for m in modules:
+            try:
+                importlib.import_module(m)
+            except Exception:  # pragma: no cover - reported by the import in the command
+                pass
+    Background(work)
+
+
 def run(args) -> int:
-    from ..dataset import read_dataset
-    from ..fit import FitOptions, calibration_from_fit, fit, write_calibration
-    from ..dataset import content_id
-    from ..fit.calibration import calibration_from_doc
-    from ..fit.estimate import default_prior_table
-    from ..sensors import SensorErrors
+    from ..dataset import content_id, read_dataset
+    _preload("gtsam")             # numpy is imported (by rins_cal.dataset): GTSAM's import is a leaf
 
     out = check_output(args.output, args.force)
     for name, v in (("--base-tilt", args.base_tilt), ("--base-heading", args.base_heading), ("--block", args.block),
@@ -89,6 +102,10 @@ def run(args) -> int:
     # not the truth q_ns, label, turn; memory-mapped, CRC and NaN checked in one pass (no copy of the data)
     data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
     t_read = time.perf_counter() - t0
+    from ..fit import FitOptions, calibration_from_fit, fit, write_calibration
+    from ..fit.calibration import calibration_from_doc
+    from ..fit.estimate import default_prior_table
+    from ..sensors import SensorErrors
     if args.prior:
         from ..scenario import load_scenario
         prior, prior_source = load_scenario(args.prior).errors, f"scenario {args.prior}"

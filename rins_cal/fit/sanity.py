@@ -128,6 +128,13 @@ def check_scale(stats, source=None) -> None:
     _check_scale(stats.meta, stats.dt, rates, forces, source)
 
 
+def _median(values) -> float:
+    """The median of a few numbers (``np.median`` imports ``numpy.ma``, 20-40 ms of a fresh fit)."""
+    v = sorted(float(x) for x in values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
 def _check_scale(meta, dt, rates, forces, source) -> None:
     """The median stop rate and specific force against the site's Earth rate and gravity."""
     if not rates:
@@ -135,8 +142,8 @@ def _check_scale(meta, dt, rates, forces, source) -> None:
     site = meta["site"]
     w_ie = float(np.linalg.norm(earth.earth_rate_n(float(site["lat"]))))
     g = float(np.linalg.norm(earth.gravity_n(float(site["lat"]), float(site["alt"]))))
-    for what, meas, ref, tol, unit in (("angular rate", float(np.median(rates)), w_ie, 0.25, "rad/s"),
-                                       ("specific force", float(np.median(forces)), g, 0.1, "m/s^2")):
+    for what, meas, ref, tol, unit in (("angular rate", _median(rates), w_ie, 0.25, "rad/s"),
+                                       ("specific force", _median(forces), g, 0.1, "m/s^2")):
         ratio = meas / ref
         if abs(ratio - 1.0) <= tol:
             continue

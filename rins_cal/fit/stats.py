@@ -234,11 +234,17 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
                          fix="record longer stops or a higher sample rate")
     ranges = [(int(a), int(a + c)) for a, c, s in zip(starts, counts, stop) if s]
     lengths = noise_lengths(dt)
-    # one pass over each triad: the block sums and the moments of the noise analysis together
-    sg, mom_g = block_pass(data.dtheta, starts, counts, stop, lengths)
-    sa, mom_a = block_pass(data.dv, starts, counts, stop, lengths)
-    var_g, rq_g, fit_g = noise_from_block_lengths(data.dtheta, ranges, dt, wobble=wobble, moments=mom_g)
-    var_a, rq_a, fit_a = noise_from_block_lengths(data.dv, ranges, dt, moments=mom_a)
+    # one pass over each triad: the block sums and the moments of the noise analysis
+    # together; the accelerometers' in a second thread (numpy releases the GIL in the long
+    # array operations), the same numbers as one after the other
+    def triad(x, wob):
+        sums, mom = block_pass(x, starts, counts, stop, lengths)
+        return sums, noise_from_block_lengths(x, ranges, dt, wobble=wob, moments=mom)
+
+    from ..parallel import Background
+    accel = Background(triad, data.dv, None)
+    sg, (var_g, rq_g, fit_g) = triad(data.dtheta, wobble)
+    sa, (var_a, rq_a, fit_a) = accel.result()
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
     path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"], t_start)

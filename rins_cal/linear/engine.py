@@ -577,7 +577,9 @@ class LinearEngine:
         def compute():
             plan = self._plan(tau)
             xo, j = self._solve(plan, plan.gamma, plan.exp_part, plan.x0)
-            return {"H": self.model.north_east(xo, axis=1), "M": j * (self.model.r0 ** 2 / self.duration),
+            # H contiguous (as read back from a store): each Monte Carlo task reshapes it
+            return {"H": np.ascontiguousarray(self.model.north_east(xo, axis=1)),
+                    "M": j * (self.model.r0 ** 2 / self.duration),
                     "state": self.model.to_physical(xo, axis=1)}
 
         m = len(self.t)
