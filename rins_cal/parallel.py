@@ -21,8 +21,9 @@ Schedulers (``scheduler=``):
   list, the workers the back (see :meth:`TaskRunner._run_forked`): the budget puts first the
   tasks that call the compiled kernels and, when they are few, keeps them here, so numba's
   set-up (about 0.5 s at the first call) is paid once while the workers run the others.
-  Tasks and results are pickled (about 0.3 MB a task), in batches. ``workers = 1`` runs the
-  tasks in this process.
+  The workers find the tasks in the memory they inherit (only a batch's number is sent);
+  results are pickled (about 0.3 MB a task), in batches. ``workers = 1`` runs the tasks in
+  this process.
 * ``"dask"``: a ``distributed.LocalCluster`` of ``workers`` single-threaded workers in this
   process (threads; the Dask machinery without the network, for comparison and debugging
   of Dask itself).
@@ -67,6 +68,17 @@ def _can_fork() -> bool:
 
 def _run_batch(fn: Callable, args_list: list) -> list:
     return [fn(*args) for args in args_list]
+
+
+#: token -> (fn, args_list, batches) of a running :meth:`TaskRunner._run_forked`: set before
+#: its workers are forked, so they find the tasks in the memory they inherit and only a
+#: batch's number is sent to them (not its pickled arguments: scenarios, error tables)
+_INHERITED: dict = {}
+
+
+def _run_inherited(token: int, b: int) -> list:
+    fn, args_list, batches = _INHERITED[token]
+    return _run_batch(fn, [args_list[i] for i in batches[b]])
 
 
 def _worker_init() -> None:
@@ -244,9 +256,10 @@ class TaskRunner:
         n_here = max(1, len(cut(0, here)))        # this process runs at least the first batch
         pool = ProcessPoolExecutor(max_workers=min(self.workers - 1, max(1, len(batches) - n_here)),
                                    mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
-        # the workers are forked at the first submit, after the caller's set-up
-        queued = [(pool.submit(_run_batch, fn, [args_list[i] for i in batches[b]]), b)
-                  for b in range(len(batches) - 1, n_here - 1, -1)]
+        token = id(pool)
+        _INHERITED[token] = (fn, args_list, batches)
+        # the workers are forked at the first submit, after the caller's set-up (and _INHERITED)
+        queued = [(pool.submit(_run_inherited, token, b), b) for b in range(len(batches) - 1, n_here - 1, -1)]
         mine = list(range(n_here - 1, -1, -1))    # popped from the end: front first
         try:
             with _DeferredInterrupt() as interrupt:
@@ -268,6 +281,7 @@ class TaskRunner:
             for f, _ in queued:
                 f.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
+            _INHERITED.pop(token, None)
 
     def _run_batches(self, fn: Callable, args_list: Sequence[tuple], pool) -> Iterator[tuple[int, Any]]:
         """Tasks in contiguous batches of about a tenth of a worker's share: fewer hand-overs
