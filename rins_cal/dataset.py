@@ -376,14 +376,6 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
         raise DatasetError(f"dataset format version {meta.get('version')!r}; this rins-cal reads versions 1 and "
                            f"{VERSION}", source=path, key="meta.version",
                            fix=f"set meta['version'] = {VERSION} and follow {_DOC}, or regenerate the file")
-    wanted = [k for k in _FIELDS if k in info and (members is None or k in members or k in ("dtheta", "dv"))]
-    # memory-mapped and verified: the CRC and finiteness pass over the members (zlib and
-    # numpy release the GIL) runs in a thread while this one checks the meta document
-    # (jsonschema) and the shapes; its errors are raised after theirs, as before
-    checked = None
-    if mmap and verify:
-        from .parallel import Background
-        checked = Background(_map_and_verify, path, {k: info[k] for k in wanted if info[k].stored})
     validate_meta(meta, source=path)
     n = int(meta["n_samples"])
     required = {"dtheta", "dv"} | ({"q_ns", "label", "turn"} if meta["version"] == 1 else set())
@@ -391,6 +383,7 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
     if missing:
         raise DatasetError(f"required members {missing} are missing (format version {meta['version']})",
                            source=path, fix=f"add them; see {_DOC}")
+    wanted = [k for k in _FIELDS if k in info and (members is None or k in members or k in ("dtheta", "dv"))]
     for k in wanted:
         m = info[k]
         dtype, width = _ARRAYS[k]
@@ -407,14 +400,12 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
             with np.load(path, allow_pickle=False) as z:
                 for k in load:
                     arrays[k] = z[k]
-        mapped = checked.result() if checked is not None else {}
         for k in wanted:
             if k not in arrays:
                 m = info[k]
-                a = mapped.get(k)
-                if a is None:
-                    a = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
+                a = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
                 if verify:
+                    _verify_mapped(path, k, a, m)
                     a._rins_verified = True           # CRC and finiteness: checks need not look again
                 else:
                     a._rins_member = (path, m)
@@ -453,16 +444,6 @@ def _check_finite(a: np.ndarray, name: str, source, row0: int = 0) -> None:
 
 #: bytes a verifying pass over a mapped member takes at once (CRC and finiteness on the same, cached, bytes)
 _VERIFY_CHUNK = 1 << 22
-
-
-def _map_and_verify(path: Path, infos: dict) -> dict:
-    """name -> memory map of each member (zip member info), CRC and finiteness verified."""
-    out = {}
-    for k, m in infos.items():
-        a = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
-        _verify_mapped(path, k, a, m)
-        out[k] = a
-    return out
 
 
 def _verify_mapped(path: Path, name: str, a: np.ndarray, m) -> None:

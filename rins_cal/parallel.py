@@ -45,7 +45,7 @@ import sys
 import threading
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["TaskRunner", "Background", "default_workers", "LOCAL_SCHEDULERS"]
+__all__ = ["TaskRunner", "Forked", "default_workers", "LOCAL_SCHEDULERS"]
 
 
 def default_workers() -> int:
@@ -86,28 +86,59 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-class Background:
-    """``fn(*args)`` in a daemon thread, started at once; :meth:`result` waits for it and
-    returns its value or raises its exception. For work that releases the GIL (zlib, long
-    numpy operations) beside this thread's, in one process: the fit reads and reduces its
-    two sensor triads so."""
+class Forked:
+    """``fn(*args)`` in a process forked from this one (Linux), started at once; :meth:`result`
+    waits for it and returns its value. The child inherits the arguments (nothing is sent
+    to it) and sends back its pickled value through a pipe; if it fails, :meth:`result`
+    calls ``fn(*args)`` here, which raises the same error (``fn`` must be a pure function of
+    its arguments). No GIL is shared, so it costs a busy machine only the fork (a few ms)
+    where a thread could wait for the GIL at every numpy call. Without fork, or with
+    ``fork=False``, ``fn`` runs in :meth:`result`. Fork from a process without other
+    threads: only the forking thread exists in the child."""
 
-    def __init__(self, fn: Callable, *args):
-        self._out = self._exc = None
-
-        def run():
+    def __init__(self, fn: Callable, *args, fork: bool = True):
+        self._fn, self._args, self._pid = fn, args, None
+        if not (fork and sys.platform.startswith("linux") and hasattr(os, "fork")):
+            return
+        import pickle
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:                                   # the child: compute, send, leave
             try:
-                self._out = fn(*args)
-            except BaseException as exc:  # re-raised by result()
-                self._exc = exc
-        self._thread = threading.Thread(target=run, name="rins-cal-background", daemon=True)
-        self._thread.start()
+                os.close(r)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C is the parent's
+                try:
+                    payload = pickle.dumps((True, fn(*args)), protocol=pickle.HIGHEST_PROTOCOL)
+                except BaseException:
+                    payload = pickle.dumps((False, None))
+                with os.fdopen(w, "wb") as fh:
+                    fh.write(payload)
+            finally:
+                os._exit(0)                            # no atexit handlers, no inherited buffers
+        os.close(w)
+        self._pid, self._r = pid, r
 
     def result(self):
-        self._thread.join()
-        if self._exc is not None:
-            raise self._exc
-        return self._out
+        if self._pid is None:
+            return self._fn(*self._args)
+        import pickle
+        try:
+            with os.fdopen(self._r, "rb") as fh:
+                data = fh.read()
+        finally:
+            os.waitpid(self._pid, 0)
+            self._pid = None
+        ok, value = pickle.loads(data) if data else (False, None)
+        return value if ok else self._fn(*self._args)
+
+    def __del__(self):                                 # never collected: the child is not left behind
+        if getattr(self, "_pid", None):
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+                os.waitpid(self._pid, 0)
+                os.close(self._r)
+            except OSError:
+                pass
 
 
 class TaskRunner:

@@ -67,26 +67,8 @@ def _quantities(args) -> dict:
     return out
 
 
-def _preload(*modules: str) -> None:
-    """Import ``modules`` in a background thread while this one reads the dataset (GTSAM's
-    import, a fifth of a second, holds the GIL; the read's CRC and NaN pass mostly does
-    not). An import that fails there is left to the command's own import to report."""
-    import importlib
-
-    from ..parallel import Background
-
-    def work():
-        for m in modules:
-            try:
-                importlib.import_module(m)
-            except Exception:  # pragma: no cover - reported by the import in the command
-                pass
-    Background(work)
-
-
 def run(args) -> int:
     from ..dataset import content_id, read_dataset
-    _preload("gtsam")             # numpy is imported (by rins_cal.dataset): GTSAM's import is a leaf
 
     out = check_output(args.output, args.force)
     for name, v in (("--base-tilt", args.base_tilt), ("--base-heading", args.base_heading), ("--block", args.block),

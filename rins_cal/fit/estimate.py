@@ -527,10 +527,11 @@ def _fit(data, model, prior, options, source) -> FitResult:
     wob = (options.base_wobble, options.wobble_correlation or 600.0) if options.base_wobble else None
     stats = reduce_dataset(data, block_time=options.block_time, source=source, wobble=wob)
     check_scale(stats, source)              # the units, from the block sums: before the turns are matched
-    # the turns found in the gyro signal (numpy, mostly without the GIL) in a thread beside
-    # the graph's fit (GTSAM and Python); a refused match is still the error reported first
-    from ..parallel import Background
-    turns = Background(segmentation, data, source)
+    # on a large dataset the turns are found in the gyro signal in a forked process beside the
+    # graph's fit; a refused match is still the error reported first
+    from ..parallel import Forked
+    from .stats import FORK_SAMPLES
+    turns = Forked(segmentation, data, source, fork=data.n >= FORK_SAMPLES)
     try:
         res = fit_stats(stats, model, prior=prior, options=options, source=source)
     except BaseException:

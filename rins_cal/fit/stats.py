@@ -200,6 +200,11 @@ def sample_clock(data, source=None) -> tuple[np.ndarray, np.ndarray, dict]:
     return t_end, k, summary
 
 
+#: samples from which the fit's two triads (and the turn search beside the graph's fit) are
+#: computed in a forked process: below, the fork costs about as much as it saves
+FORK_SAMPLES = 1_000_000
+
+
 def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, source=None,
                    wobble: tuple | None = None) -> BlockStats:
     """Block sums and noise estimates of an :class:`~rins_cal.simulate.ImuData`. ``wobble``
@@ -235,16 +240,18 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     ranges = [(int(a), int(a + c)) for a, c, s in zip(starts, counts, stop) if s]
     lengths = noise_lengths(dt)
     # one pass over each triad: the block sums and the moments of the noise analysis
-    # together; the accelerometers' in a second thread (numpy releases the GIL in the long
-    # array operations), the same numbers as one after the other
+    # together; on a large dataset the accelerometers' in a forked process beside the
+    # gyros' (the same numbers as one after the other)
     def triad(x, wob):
         sums, mom = block_pass(x, starts, counts, stop, lengths)
         return sums, noise_from_block_lengths(x, ranges, dt, wobble=wob, moments=mom)
 
-    from ..parallel import Background
-    accel = Background(triad, data.dv, None)
-    sg, (var_g, rq_g, fit_g) = triad(data.dtheta, wobble)
-    sa, (var_a, rq_a, fit_a) = accel.result()
+    from ..parallel import Forked
+    accel = Forked(triad, data.dv, None, fork=n >= FORK_SAMPLES)
+    try:
+        sg, (var_g, rq_g, fit_g) = triad(data.dtheta, wobble)
+    finally:
+        sa, (var_a, rq_a, fit_a) = accel.result()
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
     path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"], t_start)
