@@ -202,3 +202,19 @@ def test_verified_mapping_reads_the_same_and_refuses_corruption(tmp_path):
     write_dataset(pn, nan)
     with pytest.raises(InputError, match="NaN or infinite values .first at sample 4321"):
         read_dataset(pn, mmap=True, verify=True)
+
+
+def test_forked_triad_and_turn_search_give_the_same_fit(monkeypatch):
+    """From FORK_SAMPLES samples the accelerometer triad and the turn search run in forked
+    processes: the fit is the same to the last bit as all in this process."""
+    from pathlib import Path
+    from rins_cal.fit import estimate as E
+    from rins_cal.fit import stats as S
+    ds = Path(__file__).resolve().parents[1] / "datasets" / "cal-dwell-zyy-coil-1hz.npz"
+    data = read_dataset(ds, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
+    monkeypatch.setattr(S, "FORK_SAMPLES", 10 ** 12)
+    here = E.fit(data)
+    monkeypatch.setattr(S, "FORK_SAMPLES", 0)
+    forked = E.fit(data)
+    assert np.array_equal(here.estimate, forked.estimate) and np.array_equal(here.cov, forked.cov)
+    assert here.noise == forked.noise and here.segmentation == forked.segmentation

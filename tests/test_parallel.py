@@ -89,3 +89,27 @@ def test_forked_workers_leave_the_first_tasks_here_and_share_the_rest():
     assert sorted(out) == list(range(40)) and all(out[i][0] == i for i in out)
     assert all(out[i][1] == os.getpid() for i in range(6))
     assert any(out[i][1] != os.getpid() for i in range(6, 40))
+
+
+def _pid_and(x):
+    import os
+    return os.getpid(), x * 2
+
+
+def _refuse(x):
+    from rins_cal.config import InputError
+    raise InputError(f"no {x}", key="--x")
+
+
+def test_forked_runs_in_a_child_and_reraises_its_error_here():
+    """parallel.Forked: the value comes from a forked process; a failing call raises the
+    same error here (the call is repeated in this process); fork=False runs here."""
+    import os
+    from rins_cal.config import InputError
+    from rins_cal.parallel import Forked
+    pid, v = Forked(_pid_and, 21).result()
+    assert v == 42 and pid != os.getpid()
+    assert Forked(_pid_and, 1, fork=False).result() == (os.getpid(), 2)
+    f = Forked(_refuse, "way")
+    with pytest.raises(InputError, match="no way"):
+        f.result()
