@@ -804,9 +804,9 @@ def _kernel_tasks_first(tasks: list, owner: list, cases: Sequence[Case], runs: i
 
 def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
     """Before workers are forked (:attr:`rins_cal.parallel.TaskRunner.forks`): build every
-    engine and sensitivity the cases need and the noise and process models (read from the
-    engine store when it has them), so each worker inherits them instead of repeating the
-    work. Changes no number."""
+    engine and sensitivity the cases need, the noise and process models and their
+    covariances (read from the engine store when it has them), so each worker inherits them
+    instead of repeating the work. Changes no number."""
     noise, procs = set(), set()
     for c in cases:
         slot = _engine(c.scenario, output_step, factory, store)
@@ -817,10 +817,12 @@ def _warm(cases: Sequence[Case], output_step: float, factory, store=None) -> Non
         if (tab.gyro_arw > 0 or tab.accel_vrw > 0) and (id(eng), tab.gyro_arw, tab.accel_vrw) not in noise:
             noise.add((id(eng), tab.gyro_arw, tab.accel_vrw))
             eng._noise_steps(tab.gyro_arw, tab.accel_vrw)
+            eng.noise(tab.gyro_arw, tab.accel_vrw)      # the covariance rows' (a compiled recursion)
         p = tab.processes()
         if p and (id(eng), p) not in procs:
             procs.add((id(eng), p))
             eng.process_model(p)._output_steps()
+            eng.process_covariance(p)
 
 
 def _warm_kernels(cases: Sequence[Case], output_step: float, factory, store=None) -> None:
