@@ -331,7 +331,8 @@ def _scan(path: Path, fh) -> dict[str, _Member]:
     return members
 
 
-def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: bool = False) -> ImuData:
+def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: bool = False,
+                 alongside=None) -> ImuData:
     """Read a dataset file (version 1 or 2), verifying format, version, the meta
     document against the schema, shapes and (for what is read) the checksums.
 
@@ -343,7 +344,9 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
     now, in one pass over the mapping (that pass is the read: the pages stay mapped for
     what follows; no copy of the data and no new memory, which a fresh process pays for
     page by page). Without ``mmap`` every member read is CRC-checked in the read itself,
-    by zipfile."""
+    by zipfile. ``alongside`` (with ``mmap`` and ``verify``): a call made in this process
+    while a forked one runs that pass, when the mapped members are large (``rins-cal fit``
+    imports GTSAM meanwhile); the dataset is returned verified either way."""
     path = Path(path)
     if path.is_dir():
         raise DatasetError("is a directory, not a dataset file", source=path,
@@ -400,16 +403,24 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
             with np.load(path, allow_pickle=False) as z:
                 for k in load:
                     arrays[k] = z[k]
-        for k in wanted:
-            if k not in arrays:
-                m = info[k]
-                a = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
-                if verify:
-                    _verify_mapped(path, k, a, m)
-                    a._rins_verified = True           # CRC and finiteness: checks need not look again
-                else:
-                    a._rins_member = (path, m)
-                arrays[k] = a
+        mapped = [k for k in wanted if k not in arrays]
+        for k in mapped:
+            m = info[k]
+            arrays[k] = np.memmap(path, dtype=m.dtype, mode="r", offset=m.array_offset, shape=tuple(m.shape))
+            if not verify:
+                arrays[k]._rins_member = (path, m)
+        if verify and mapped:
+            from .parallel import Forked
+            big = sum(arrays[k].nbytes for k in mapped) >= _FORK_BYTES
+            check = Forked(_verify_all, path, [(k, arrays[k], info[k]) for k in mapped],
+                           fork=alongside is not None and big)
+            try:
+                if alongside is not None:
+                    alongside()
+            finally:
+                check.result()                         # a corrupt member is the error reported
+            for k in mapped:
+                arrays[k]._rins_verified = True       # CRC and finiteness: checks need not look again
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
         raise DatasetError(f"the file is truncated or corrupt ({type(exc).__name__}: {exc})", source=path,
                            fix="copy or regenerate the file; a partial file is never read") from None
@@ -444,6 +455,15 @@ def _check_finite(a: np.ndarray, name: str, source, row0: int = 0) -> None:
 
 #: bytes a verifying pass over a mapped member takes at once (CRC and finiteness on the same, cached, bytes)
 _VERIFY_CHUNK = 1 << 22
+
+
+#: mapped bytes from which the verifying pass runs in a forked process beside ``alongside``
+_FORK_BYTES = 64 << 20
+
+
+def _verify_all(path: Path, members: list) -> None:
+    for name, a, m in members:
+        _verify_mapped(path, name, a, m)
 
 
 def _verify_mapped(path: Path, name: str, a: np.ndarray, m) -> None:

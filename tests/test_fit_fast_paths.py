@@ -182,7 +182,18 @@ def _dataset(tmp_path, n=5000):
     return p, d
 
 
-def test_verified_mapping_reads_the_same_and_refuses_corruption(tmp_path):
+@pytest.mark.parametrize("forked", [False, True])
+def test_verified_mapping_reads_the_same_and_refuses_corruption(tmp_path, monkeypatch, forked):
+    """Also with the verifying pass in a forked process beside a call (``alongside``, as the
+    fit command imports GTSAM meanwhile): the same arrays, the same refusals."""
+    import functools
+    from rins_cal import dataset as D
+    calls = []
+    if forked:
+        monkeypatch.setattr(D, "_FORK_BYTES", 0)
+        read_dataset = functools.partial(D.read_dataset, alongside=lambda: calls.append(1))
+    else:
+        read_dataset = D.read_dataset
     p, d = _dataset(tmp_path)
     got = read_dataset(p, mmap=True, verify=True)
     np.testing.assert_array_equal(got.dtheta, d.dtheta)
@@ -202,6 +213,7 @@ def test_verified_mapping_reads_the_same_and_refuses_corruption(tmp_path):
     write_dataset(pn, nan)
     with pytest.raises(InputError, match="NaN or infinite values .first at sample 4321"):
         read_dataset(pn, mmap=True, verify=True)
+    assert len(calls) == (3 if forked else 0)
 
 
 def test_forked_triad_and_turn_search_give_the_same_fit(monkeypatch):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import time
 
 from .. import units
@@ -82,7 +83,9 @@ def run(args) -> int:
     quantities = _quantities(args)
     t0 = time.perf_counter()
     # not the truth q_ns, label, turn; memory-mapped, CRC and NaN checked in one pass (no copy of the data)
-    data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
+    # (GTSAM imported meanwhile, while a forked process runs the CRC and NaN pass)
+    data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True,
+                        alongside=lambda: importlib.import_module("rins_cal.fit"))
     t_read = time.perf_counter() - t0
     from ..fit import FitOptions, calibration_from_fit, fit, write_calibration
     from ..fit.calibration import calibration_from_doc
