@@ -472,7 +472,7 @@ class LinearEngine:
         if key > 0:
             tau0 = self._mat_ns0.T @ m.u_n          # settled in the start attitude
             _kernels().thermal_deltas(tau0, rho, np.ascontiguousarray(kappa), np.ascontiguousarray(taup0),
-                                    self._dyn, self._typ, delta, sums_delta, sums_dd)
+                                      self._dyn, self._typ, delta, sums_delta, sums_dd)
         plan = self._finish_plan(key, dyn, phi, gamma, exp_part, delta, sums_delta, sums_dd)
         self._plans[key] = plan
         return plan
@@ -542,7 +542,7 @@ class LinearEngine:
             n1 = min(n, n0 + _CHUNK)
             x = np.empty((n1 - n0 + 1, N_STATE, q))
             _kernels().propagate(plan.phi, d, v, self._dyn[n0:n1], self._typ[n0:n1], plan.delta[n0:n1],
-                               xc0, x, s0, sd)
+                                 xc0, x, s0, sd)
             lo, hi = np.searchsorted(self._out, [n0, n1 + 1])
             x_out[lo:hi] = x[self._out[lo:hi] - n0]
             starts = x[:-1]
@@ -698,7 +698,7 @@ class LinearEngine:
             steps = self._noise_steps(gyro_arw, accel_vrw)
             p = np.empty((m, N_STATE, N_STATE))
             total = _kernels().noise_covariance(steps["phi"], steps["qd"], steps["wxx"], steps["c0"],
-                                              self._out_step, p)
+                                                self._out_step, p)
             return {"p": p, "total": np.array(total)}
 
         m = len(self.t)
@@ -805,6 +805,8 @@ def _kernels():
     budget on a stored engine does not need."""
     from . import _kernels as k
     return k
+
+
 #: held while an engine reads, computes and writes an entry of its store (re-entrant: an
 #: entry's computation may need another entry)
 _STORE_LOCK = threading.RLock()

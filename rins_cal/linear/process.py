@@ -55,6 +55,7 @@ from .model import N_STATE
 
 __all__ = ["ProcessModel", "ProcessCovariance"]
 
+
 def _kernels():
     """The compiled recursions, imported at their first use (as in :mod:`.engine`)."""
     from . import _kernels as k
@@ -180,7 +181,7 @@ class ProcessModel:
             phi, _, qd, wxx, c0, idx = self._output_steps()
             var = np.zeros((m, 2))
             total = _kernels().process_covariance(phi, qd, wxx, c0, idx, self.p0, np.arange(m, dtype=np.int64),
-                                eng.model.C[:, 5:7].diagonal().copy(), var)
+                                                  eng.model.C[:, 5:7].diagonal().copy(), var)
             return {"var": var, "total": np.array(total)}
 
         a = eng._stored(self.name + "-covariance", {"var": (m, 2), "total": ()}, compute)
