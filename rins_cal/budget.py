@@ -654,19 +654,21 @@ class ResultCache:
         try:
             with np.load(p, allow_pickle=False) as z:
                 d = {k: z[k] for k in z.files}
-            if str(d.pop("key")) != key or not _valid_row_arrays(d):
-                return None
-            return d
+            if str(d.pop("key")) == key and _valid_row_arrays(d):
+                return d
         except Exception:  # a damaged cache file is recomputed, never trusted
-            return None
+            pass
+        p.unlink(missing_ok=True)          # and removed, so that save() writes the row again
+        return None
 
     def save(self, case: Case, key: str, arrays: dict) -> None:
         """Keep a finished row. An entry already there under the same key holds the same
-        numbers (the key covers everything they depend on): it is only marked as used (for
-        :meth:`prune`), not written again (each atomic write, with its fsync and rename,
-        cost a fresh budget about 30 ms a row on the project's machine)."""
+        numbers (the key covers everything they depend on; :meth:`load` removes one that is
+        damaged): it is only marked as used (for :meth:`prune`), not written again (each
+        atomic write, with its fsync and rename, cost a fresh budget about 30 ms a row on
+        the project's machine)."""
         p = self.path(case, key)
-        if p.is_file() and self.load(case, key) is not None:
+        if p.is_file():
             try:
                 os.utime(p)
                 return

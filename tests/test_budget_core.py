@@ -118,6 +118,9 @@ def test_cache_resume_and_interrupt(sc, tmp_path):
         p.write_bytes(b"garbage")
     b4 = _budget(sc, cache=cache, resume=True)
     assert not any(r.cached for r in b4.rows)
+    # ... and written again in their place (an entry already there under its key is not rewritten)
+    b5 = _budget(sc, cache=cache, resume=True)
+    assert all(r.cached for r in b5.rows)
 
 
 def test_json_and_csv(sc):

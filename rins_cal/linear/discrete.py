@@ -31,11 +31,23 @@ __all__ = ["PieceDynamics", "piece_dynamics", "NoiseStep", "noise_step", "output
 _NZ = N_INPUT                 # 40 input states
 
 
+_EXPM: list = []       # [scipy.linalg.expm, a threadpoolctl controller of the BLAS libraries]
+
+
 def _expm(a: np.ndarray) -> np.ndarray:
     """scipy.linalg.expm, imported at the first exponential (scipy.linalg costs about 0.3 s
-    of a fresh command that reads its engine from the store)."""
-    from scipy.linalg import expm
-    return expm(a)
+    of a fresh command that reads its engine from the store), on one BLAS thread always.
+    scipy brings its own OpenBLAS: imported after a caller limited BLAS to one thread (the
+    budget does, for its tasks) it would run with all cores' threads, whose other order of
+    summation changed the process models' steps at 1e-8, so the numbers depended on
+    whether scipy had been imported before (``tests/test_budget_store.py``)."""
+    if not _EXPM:
+        from scipy.linalg import expm
+        from threadpoolctl import ThreadpoolController
+        _EXPM[:] = [expm, ThreadpoolController()]
+    expm, ctl = _EXPM
+    with ctl.limit(limits=1, user_api="blas"):
+        return expm(a)
 
 
 @dataclass
