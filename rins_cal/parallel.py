@@ -15,7 +15,8 @@ Schedulers (``scheduler=``):
   and error draws hold the GIL, so the threads overlap only partly.
 * ``"fork"`` (the default of the ``budget`` and ``sweep`` commands): this process and
   ``workers - 1`` processes forked from it when the tasks start (Linux; elsewhere the
-  thread pool). A budget builds its engines and their sensitivities first
+  thread pool); ``workers`` not given: the idle cores (:func:`idle_cores`), so on a busy
+  machine the tasks run in this process. A budget builds its engines and their sensitivities first
   (:attr:`TaskRunner.forks`), so every worker inherits them (built once in all) together
   with the imported modules; no GIL is shared. This process runs the front of the task
   list, the workers the back (see :meth:`TaskRunner._run_forked`): the budget puts first the
@@ -45,7 +46,7 @@ import sys
 import threading
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["TaskRunner", "Forked", "default_workers", "LOCAL_SCHEDULERS"]
+__all__ = ["TaskRunner", "Forked", "default_workers", "idle_cores", "LOCAL_SCHEDULERS"]
 
 
 def default_workers() -> int:
@@ -54,6 +55,18 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def idle_cores() -> int:
+    """Usable cores that no other task is running on at this instant (Linux: the runnable
+    tasks of ``/proc/loadavg``, this one taken off); all usable cores where unknown."""
+    cores = default_workers()
+    try:
+        with open("/proc/loadavg") as fh:
+            running = int(fh.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return cores
+    return max(0, min(cores, cores - (running - 1)))
 
 
 #: scheduler names that are not addresses
@@ -153,7 +166,10 @@ class TaskRunner:
         if workers is not None and workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.scheduler = scheduler or "local"
-        self.workers = workers or default_workers()
+        # forked workers, their number not given: only as many processes as there are idle
+        # cores (a busy machine gives a command's processes together one share of the CPU:
+        # Linux's per-session autogroups; a second process then only adds its cost)
+        self.workers = workers or (max(1, idle_cores()) if self.scheduler == "fork" else default_workers())
         self.client = None
         self._cluster = None
         self._pool = None

@@ -113,3 +113,16 @@ def test_forked_runs_in_a_child_and_reraises_its_error_here():
     f = Forked(_refuse, "way")
     with pytest.raises(InputError, match="no way"):
         f.result()
+
+
+def test_fork_without_a_number_of_workers_uses_the_idle_cores(monkeypatch):
+    """--scheduler fork without --workers: as many processes as idle cores (a busy machine
+    gives a command's processes one share of the CPU together); an explicit number stands."""
+    from rins_cal import parallel
+    monkeypatch.setattr(parallel, "idle_cores", lambda: 0)
+    assert TaskRunner("fork").workers == 1 and TaskRunner("fork").description == "in-process, sequential"
+    assert TaskRunner("fork", 2).workers == 2
+    monkeypatch.setattr(parallel, "idle_cores", lambda: 2)
+    assert TaskRunner("fork").workers == 2
+    monkeypatch.undo()
+    assert 0 <= parallel.idle_cores() <= parallel.default_workers()
