@@ -12,7 +12,8 @@ load hits all of them), best and median of ``--repeat`` rounds:
    reference), ``fork`` and ``local`` (the thread pool), with the budget cache (in a
    temporary ``XDG_CACHE_HOME``) holding the engine's scenario data from a first run: the
    state of every run after the first on a scenario. Target (issue 13): the default under
-   2.5 s on the project's 2-core machine, and faster than sync.
+   2.5 s on the project's 2-core machine, and faster than sync in every round (the default
+   forks a worker only for an idle core: on a busy machine it runs as sync does).
 2. The same with ``--no-cache`` (the first run on a scenario: the engine's sensitivities,
    noise steps and covariances computed), default and sync.
 3. ``--scheduler dask`` (a Dask local cluster of 2 threads), for comparison.
@@ -125,9 +126,10 @@ def main() -> int:
     print(f"on a warm engine in this process (built in {warm:.2f} s): budget MC + covariance {batched:.2f} s; "
           f"reference, the 550 runs one at a time (MC only) {ref:.2f} s; ratio {ref / batched:.2f}")
     print(f"load average at the end: {load()}")
-    ok_default = best["default"] < 2.5 and best["default"] < best["sync"]
-    print(f"target default budget < 2.5 s and faster than sync: {'met' if ok_default else 'NOT met'} "
-          f"({best['default']:.2f} s, sync {best['sync']:.2f} s)")
+    ok_default = best["default"] < 2.5 and all(r < 1 for r in rounds)
+    print(f"target default budget < 2.5 s and faster than sync in every round: {'met' if ok_default else 'NOT met'} "
+          f"({best['default']:.2f} s, sync {best['sync']:.2f} s; default / sync per round "
+          f"{' '.join(f'{r:.2f}' for r in rounds)})")
     ok_real = True
     if real:
         ok_real = best["realistic, default"] < 10.0
