@@ -15,14 +15,16 @@ Schedulers (``scheduler=``):
   and error draws hold the GIL, so the threads overlap only partly.
 * ``"fork"`` (the default of the ``budget`` and ``sweep`` commands): this process and
   ``workers - 1`` processes forked from it when the tasks start (Linux; elsewhere the
-  thread pool). A budget builds its engines and their sensitivities first
+  thread pool); ``workers`` not given: the idle cores (:func:`idle_cores`), so on a busy
+  machine the tasks run in this process. A budget builds its engines and their sensitivities first
   (:attr:`TaskRunner.forks`), so every worker inherits them (built once in all) together
   with the imported modules; no GIL is shared. This process runs the front of the task
   list, the workers the back (see :meth:`TaskRunner._run_forked`): the budget puts first the
   tasks that call the compiled kernels and, when they are few, keeps them here, so numba's
   set-up (about 0.5 s at the first call) is paid once while the workers run the others.
-  Tasks and results are pickled (about 0.3 MB a task), in batches. ``workers = 1`` runs the
-  tasks in this process.
+  The workers find the tasks in the memory they inherit (only a batch's number is sent);
+  results are pickled (about 0.3 MB a task), in batches. ``workers = 1`` runs the tasks in
+  this process.
 * ``"dask"``: a ``distributed.LocalCluster`` of ``workers`` single-threaded workers in this
   process (threads; the Dask machinery without the network, for comparison and debugging
   of Dask itself).
@@ -38,14 +40,13 @@ asks for port 8787.
 """
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import sys
 import threading
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["TaskRunner", "default_workers", "LOCAL_SCHEDULERS"]
+__all__ = ["TaskRunner", "Forked", "default_workers", "idle_cores", "LOCAL_SCHEDULERS"]
 
 
 def default_workers() -> int:
@@ -54,6 +55,18 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def idle_cores() -> int:
+    """Usable cores that no other task is running on at this instant (Linux: the runnable
+    tasks of ``/proc/loadavg``, this one taken off); all usable cores where unknown."""
+    cores = default_workers()
+    try:
+        with open("/proc/loadavg") as fh:
+            running = int(fh.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return cores
+    return max(0, min(cores, cores - (running - 1)))
 
 
 #: scheduler names that are not addresses
@@ -70,9 +83,75 @@ def _run_batch(fn: Callable, args_list: list) -> list:
     return [fn(*args) for args in args_list]
 
 
+#: token -> (fn, args_list, batches) of a running :meth:`TaskRunner._run_forked`: set before
+#: its workers are forked, so they find the tasks in the memory they inherit and only a
+#: batch's number is sent to them (not its pickled arguments: scenarios, error tables)
+_INHERITED: dict = {}
+
+
+def _run_inherited(token: int, b: int) -> list:
+    fn, args_list, batches = _INHERITED[token]
+    return _run_batch(fn, [args_list[i] for i in batches[b]])
+
+
 def _worker_init() -> None:
     """A forked worker leaves Ctrl-C to its parent, which cancels the tasks."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class Forked:
+    """``fn(*args)`` in a process forked from this one (Linux), started at once; :meth:`result`
+    waits for it and returns its value. The child inherits the arguments (nothing is sent
+    to it) and sends back its pickled value through a pipe; if it fails, :meth:`result`
+    calls ``fn(*args)`` here, which raises the same error (``fn`` must be a pure function of
+    its arguments). No GIL is shared, so it costs a busy machine only the fork (a few ms)
+    where a thread could wait for the GIL at every numpy call. Without fork, or with
+    ``fork=False``, ``fn`` runs in :meth:`result`. Fork from a process without other
+    threads: only the forking thread exists in the child."""
+
+    def __init__(self, fn: Callable, *args, fork: bool = True):
+        self._fn, self._args, self._pid = fn, args, None
+        if not (fork and sys.platform.startswith("linux") and hasattr(os, "fork")):
+            return
+        import pickle
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:                                   # the child: compute, send, leave
+            try:
+                os.close(r)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C is the parent's
+                try:
+                    payload = pickle.dumps((True, fn(*args)), protocol=pickle.HIGHEST_PROTOCOL)
+                except BaseException:
+                    payload = pickle.dumps((False, None))
+                with os.fdopen(w, "wb") as fh:
+                    fh.write(payload)
+            finally:
+                os._exit(0)                            # no atexit handlers, no inherited buffers
+        os.close(w)
+        self._pid, self._r = pid, r
+
+    def result(self):
+        if self._pid is None:
+            return self._fn(*self._args)
+        import pickle
+        try:
+            with os.fdopen(self._r, "rb") as fh:
+                data = fh.read()
+        finally:
+            os.waitpid(self._pid, 0)
+            self._pid = None
+        ok, value = pickle.loads(data) if data else (False, None)
+        return value if ok else self._fn(*self._args)
+
+    def __del__(self):                                 # never collected: the child is not left behind
+        if getattr(self, "_pid", None):
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+                os.waitpid(self._pid, 0)
+                os.close(self._r)
+            except OSError:
+                pass
 
 
 class TaskRunner:
@@ -87,7 +166,10 @@ class TaskRunner:
         if workers is not None and workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.scheduler = scheduler or "local"
-        self.workers = workers or default_workers()
+        # forked workers, their number not given: only as many processes as there are idle
+        # cores (a busy machine gives a command's processes together one share of the CPU:
+        # Linux's per-session autogroups; a second process then only adds its cost)
+        self.workers = workers or (max(1, idle_cores()) if self.scheduler == "fork" else default_workers())
         self.client = None
         self._cluster = None
         self._pool = None
@@ -137,6 +219,8 @@ class TaskRunner:
             from concurrent.futures import ThreadPoolExecutor
             self._pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="rins-cal")
             return self
+        import logging
+
         from distributed import Client, LocalCluster
 
         log = logging.getLogger("distributed")
@@ -219,9 +303,10 @@ class TaskRunner:
         n_here = max(1, len(cut(0, here)))        # this process runs at least the first batch
         pool = ProcessPoolExecutor(max_workers=min(self.workers - 1, max(1, len(batches) - n_here)),
                                    mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
-        # the workers are forked at the first submit, after the caller's set-up
-        queued = [(pool.submit(_run_batch, fn, [args_list[i] for i in batches[b]]), b)
-                  for b in range(len(batches) - 1, n_here - 1, -1)]
+        token = id(pool)
+        _INHERITED[token] = (fn, args_list, batches)
+        # the workers are forked at the first submit, after the caller's set-up (and _INHERITED)
+        queued = [(pool.submit(_run_inherited, token, b), b) for b in range(len(batches) - 1, n_here - 1, -1)]
         mine = list(range(n_here - 1, -1, -1))    # popped from the end: front first
         try:
             with _DeferredInterrupt() as interrupt:
@@ -243,6 +328,7 @@ class TaskRunner:
             for f, _ in queued:
                 f.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
+            _INHERITED.pop(token, None)
 
     def _run_batches(self, fn: Callable, args_list: Sequence[tuple], pool) -> Iterator[tuple[int, Any]]:
         """Tasks in contiguous batches of about a tenth of a worker's share: fewer hand-overs

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import time
 
 from .. import units
@@ -68,12 +69,7 @@ def _quantities(args) -> dict:
 
 
 def run(args) -> int:
-    from ..dataset import read_dataset
-    from ..fit import FitOptions, calibration_from_fit, fit, write_calibration
-    from ..dataset import content_id
-    from ..fit.calibration import calibration_from_doc
-    from ..fit.estimate import default_prior_table
-    from ..sensors import SensorErrors
+    from ..dataset import content_id, read_dataset
 
     out = check_output(args.output, args.force)
     for name, v in (("--base-tilt", args.base_tilt), ("--base-heading", args.base_heading), ("--block", args.block),
@@ -87,8 +83,14 @@ def run(args) -> int:
     quantities = _quantities(args)
     t0 = time.perf_counter()
     # not the truth q_ns, label, turn; memory-mapped, CRC and NaN checked in one pass (no copy of the data)
-    data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True)
+    # (GTSAM imported meanwhile, while a forked process runs the CRC and NaN pass)
+    data = read_dataset(args.dataset, members=("t_stamp", "encoder", "temperature"), mmap=True, verify=True,
+                        alongside=lambda: importlib.import_module("rins_cal.fit"))
     t_read = time.perf_counter() - t0
+    from ..fit import FitOptions, calibration_from_fit, fit, write_calibration
+    from ..fit.calibration import calibration_from_doc
+    from ..fit.estimate import default_prior_table
+    from ..sensors import SensorErrors
     if args.prior:
         from ..scenario import load_scenario
         prior, prior_source = load_scenario(args.prior).errors, f"scenario {args.prior}"
