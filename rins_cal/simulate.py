@@ -748,15 +748,19 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if getattr(errors, "thermal_reading", "lag") == "paper" else None
     g_th = np.zeros((3, 3)) if paper is not None else errors.thermal
     if general:
-        # ---- the quadrature path: ideal increments and errors on the main thread, a step ahead of
-        # the side work (noise, processes, quantisers, encoder, time stamps, lost rows)
+        # ---- the quadrature path: ideal increments (their second thread starting the next chunk's
+        # while this one's errors are applied) and errors on the main thread, a step ahead of the
+        # side work (noise, processes, quantisers, encoder, time stamps, lost rows)
         dth = np.empty((n, 3))
         dvo = np.empty((n, 3))
         q = np.empty((n, 4))
         lab = np.empty(n, dtype=np.int8)
         turn = np.empty(n, dtype=np.int16)
         chunk = min(chunk, 1 << 16)
-        integ = np.empty((chunk, 4, 3))
+        # two buffers: the next chunk's ideal increments start on the kinematics' second thread
+        # while this chunk's errors are applied here (QuadraturePath.start: the same data)
+        integs = (np.empty((chunk, 4, 3)), np.empty((chunk, 4, 3)))
+        started = None
         qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
                                chunk, n_threads)
         if turntable is not None and turntable.encoder:
@@ -781,7 +785,11 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 side.append(pool.submit(encoder_kernel, k0, *enc_args, encoder[sl], enc_state))
             if tstate is not None:
                 side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
-            qpath.ideal(k0, m, integ[:m], q[sl], lab[sl], turn[sl])
+            integ = integs[(k0 // chunk) % 2]
+            (started or qpath.start(k0, m, integ[:m], q[sl], lab[sl], turn[sl]))()
+            k1, m1 = k0 + m, min(chunk, n - k0 - m)
+            started = qpath.start(k1, m1, integs[(k1 // chunk) % 2][:m1], q[k1:k1 + m1], lab[k1:k1 + m1],
+                                  turn[k1:k1 + m1], share=0.65) if m1 > 0 else None
             errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
                           am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
             if paper is not None:

@@ -233,6 +233,10 @@ def apply_gimbal_geometry(timeline, turntable: Turntable):
     return timeline
 
 
+#: readings a block of the encoder's noise draws covers
+_ENCODER_BLOCK = 256
+
+
 @numba.njit(cache=True, nogil=True)
 def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle, rates,
                    offset, noise, rng, resolution, counts, out, seg_state):
@@ -242,7 +246,15 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
     nseg = t0s.shape[0]
     seg = seg_state[0]
     two_pi = 2.0 * math.pi
+    # the noise drawn a block at a time, in the order the samples take it (outer, inner for
+    # each sample: the same numbers as a draw per reading; a generator call in the loop
+    # costs more than the draw)
+    nblk = _ENCODER_BLOCK
+    z = np.zeros(2 * nblk)
     for j in range(out.shape[0]):
+        if noise > 0.0 and j % nblk == 0:
+            nz = min(nblk, out.shape[0] - j)
+            z[:2 * nz] = rng.standard_normal(2 * nz)
         tb = (k0 + j + 1) * dt
         while seg + 1 < nseg and t0s[seg + 1] <= tb:
             seg += 1
@@ -270,7 +282,7 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
         for c in range(2):
             v = (ang0 if c == 0 else ang1) + offset[c]
             if noise > 0.0:
-                v += noise * rng.standard_normal()
+                v += noise * z[2 * (j % nblk) + c]
             if resolution > 0.0:
                 # whole counts of 2 pi / N, wrapped to (-N/2, N/2]
                 cnt = math.floor(v / resolution + 0.5)
