@@ -606,7 +606,7 @@ def _track_kernel(t_first, h, n, amp, omega, phase, ptr, lever, m0, mh, inv_m, i
     angles' sines (the Taylor series of :func:`_sin_small` where every angle of the block is
     within pi/2, libm otherwise); the lever arm and the track."""
     nc = len(amp)
-    B = _TRACK_BLOCK
+    B = min(_TRACK_BLOCK, max(n, 1))          # a short call (one sample) tabulates no more than it uses
     ct = np.empty((nc, B))
     st = np.empty((nc, B))
     for k in range(nc):
