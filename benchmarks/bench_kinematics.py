@@ -31,6 +31,7 @@ import time
 
 import numpy as np
 from _timing import best_of
+from bench_simulate import RAMPS, wobbling_base, with_vrw
 
 from rins_cal import units
 from rins_cal.kinematics import QuadraturePath
@@ -38,7 +39,7 @@ from rins_cal.moored import load_motion
 from rins_cal.scenario import load_scenario
 from rins_cal.sensors import SensorErrors
 from rins_cal.simulate import _phase_tables, simulate
-from rins_cal.turntable import Turntable, TurntableBase
+from rins_cal.turntable import Turntable
 
 
 def main(argv=None):
@@ -51,11 +52,10 @@ def main(argv=None):
     field = sc.field_n()
     duration = args.hours * units.HOUR
     n = int(round(duration * sc.rate_hz))
-    table = sc.errors.__class__(**{**sc.errors.__dict__, "accel_vrw": 0.001 * units.M_PER_S_PER_SQRT_H})
+    table = with_vrw(sc)
     errs = table.draw(sc.seed, 0)
-    ramps = Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC)
-    wobble = TurntableBase(mat_nb0=sc.mat_nb, drift=[0.5 * units.ARCSEC_PER_H, -0.3 * units.ARCSEC_PER_H, 0.0],
-                           amp=[1 * units.ARCSEC, 0.7 * units.ARCSEC, 0.2 * units.ARCSEC], freq=[0.2, 0.35, 0.5])
+    ramps = Turntable(**RAMPS)
+    wobble = wobbling_base(sc)
     cases = [("(r) ramped turns, non-orthogonal axis, static base", ramps, None),
              ("(b) ... and a wobbling, drifting base", ramps, wobble),
              ("(m) moored-5deg-8s", None, load_motion("moored-5deg-8s")),

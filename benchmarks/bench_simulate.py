@@ -59,6 +59,22 @@ from rins_cal.timing import Timing
 from rins_cal.turntable import Turntable, TurntableBase
 
 
+def with_vrw(preset):
+    """The preset's error table with an accelerometer white noise of 0.001 m/s/sqrt(h) (the
+    paper's table has none), so both white noises are generated."""
+    return preset.errors.__class__(**{**preset.errors.__dict__, "accel_vrw": 0.001 * units.M_PER_S_PER_SQRT_H})
+
+
+#: the real table's turns: trapezoidal, jerk-limited, the inner axis 5 arcsec off orthogonal
+RAMPS = dict(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC)
+
+
+def wobbling_base(preset):
+    """A turntable base that drifts (arcsec/h) and wobbles (arcsec, 0.2-0.5 Hz), SPEC's typical figures."""
+    return TurntableBase(mat_nb0=preset.mat_nb, drift=[0.5 * units.ARCSEC_PER_H, -0.3 * units.ARCSEC_PER_H, 0.0],
+                         amp=[1 * units.ARCSEC, 0.7 * units.ARCSEC, 0.2 * units.ARCSEC], freq=[0.2, 0.35, 0.5])
+
+
 def case_a(preset, errors):
     """Case (a): the realistic errors on top of ``errors`` and the simulate keywords (encoder,
     jitter, dropped samples) on the paper's constant-rate table."""
@@ -153,7 +169,7 @@ def main(argv=None):
     field = preset.field_n()
     duration = args.hours * units.HOUR
     n = int(round(duration * preset.rate_hz))
-    table = preset.errors.__class__(**{**preset.errors.__dict__, "accel_vrw": 0.001 * units.M_PER_S_PER_SQRT_H})
+    table = with_vrw(preset)
     cases = [("jo2023 preset: every error of Table 4, gyro white noise", preset.errors.draw(preset.seed, 0)),
              ("... plus accelerometer white noise 0.001 m/s/sqrt(h)", table.draw(preset.seed, 0))]
     simulate(preset, cases[1][1], duration=60.0, field_n=field)            # compile / load the cache
@@ -180,13 +196,12 @@ def main(argv=None):
     e_dith = e_real.__class__(**{**e_real.__dict__, "gyro_quantiser": "dithered"})
     encoder = dict(encoder=True, encoder_resolution=0.36 * units.ARCSEC, encoder_noise=0.2 * units.ARCSEC)
     timing = kw_a["timing"]
-    base = TurntableBase(mat_nb0=preset.mat_nb, drift=[0.5 * units.ARCSEC_PER_H, -0.3 * units.ARCSEC_PER_H, 0.0],
-                         amp=[1 * units.ARCSEC, 0.7 * units.ARCSEC, 0.2 * units.ARCSEC], freq=[0.2, 0.35, 0.5])
+    base = wobbling_base(preset)
     real_cases = [
         ("(a) every new sensor error, encoder, jitter, drops; constant-rate table", kw_a["turntable"], None, e_real),
         ("(a') ... with the dithered gyro quantiser", kw_a["turntable"], None, e_dith),
         ("(b) ... (a) plus ramped jerk-limited turns, non-orthogonality, base wobble and drift",
-         Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, nonorthogonality=5 * units.ARCSEC, **encoder), base,
+         Turntable(**RAMPS, **encoder), base,
          e_real),
     ]
     for label, tt, bs, e_case in real_cases:
