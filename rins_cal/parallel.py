@@ -15,8 +15,8 @@ Schedulers (``scheduler=``):
   and error draws hold the GIL, so the threads overlap only partly.
 * ``"fork"`` (the default of the ``budget`` and ``sweep`` commands): this process and
   ``workers - 1`` processes forked from it when the tasks start (Linux; elsewhere the
-  thread pool); ``workers`` not given: the idle cores (:func:`idle_cores`), so on a busy
-  machine the tasks run in this process. A budget builds its engines and their sensitivities first
+  thread pool); ``workers`` not given: the idle cores (:func:`idle_cores`, read over the
+  command's start-up), so on a busy machine the tasks run in this process. A budget builds its engines and their sensitivities first
   (:attr:`TaskRunner.forks`), so every worker inherits them (built once in all) together
   with the imported modules; no GIL is shared. This process runs the front of the task
   list, the workers the back (see :meth:`TaskRunner._run_forked`): the budget puts first the
@@ -46,7 +46,7 @@ import sys
 import threading
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["TaskRunner", "Forked", "default_workers", "idle_cores", "LOCAL_SCHEDULERS"]
+__all__ = ["TaskRunner", "Forked", "default_workers", "idle_cores", "mark_start", "LOCAL_SCHEDULERS"]
 
 
 def default_workers() -> int:
@@ -57,10 +57,69 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _cpu_times() -> dict[int, tuple[int, int]] | None:
+    """Per CPU of this process's affinity, (idle, total) clock ticks since boot from
+    ``/proc/stat`` (Linux); None where unknown."""
+    try:
+        usable = os.sched_getaffinity(0)
+        with open("/proc/stat") as fh:
+            lines = fh.read().splitlines()
+    except (OSError, AttributeError):
+        return None
+    times = {}
+    for line in lines:
+        if line.startswith("cpu") and line[3:4].isdigit():
+            name, *fields = line.split()
+            cpu = int(name[3:])
+            if cpu in usable and len(fields) >= 5:
+                ticks = [int(x) for x in fields[:8]]
+                times[cpu] = (ticks[3] + ticks[4], sum(ticks))        # idle + iowait, all
+    return times or None
+
+
+#: (time.monotonic(), :func:`_cpu_times`) when this process's command started (:func:`mark_start`)
+_START: tuple | None = None
+
+#: shortest window over which the cores' idle time is read (below it: the instant's run queue)
+IDLE_WINDOW = 0.15
+
+
+def mark_start() -> None:
+    """Note the cores' idle time now (the CLI calls this first), so :func:`idle_cores` can
+    read how idle they were over the command's own start-up rather than at one instant."""
+    global _START
+    import time
+    _START = (time.monotonic(), _cpu_times())
+
+
+def _idle_since_start() -> float | None:
+    """Idle core-equivalents of the usable cores since :func:`mark_start`, or None (not
+    marked, too short a window, no ``/proc/stat``)."""
+    import time
+    if _START is None or _START[1] is None or time.monotonic() - _START[0] < IDLE_WINDOW:
+        return None
+    now = _cpu_times()
+    if now is None:
+        return None
+    idle = 0.0
+    for cpu, (i0, t0) in _START[1].items():
+        if cpu in now and now[cpu][1] > t0:
+            idle += (now[cpu][0] - i0) / (now[cpu][1] - t0)
+    return idle
+
+
 def idle_cores() -> int:
-    """Usable cores that no other task is running on at this instant (Linux: the runnable
-    tasks of ``/proc/loadavg``, this one taken off); all usable cores where unknown."""
+    """Usable cores that no other task is running on, this process's own core included.
+    After :func:`mark_start` (every CLI command) and at least :data:`IDLE_WINDOW` s later,
+    from the cores' idle time over that window (``/proc/stat``): this process keeps one core
+    busy, every further core-equivalent idle (to 0.3) is a free core. A short burst of
+    another task (a process exiting, a kernel thread) then does not count as a busy core, as
+    it did when read at one instant. Otherwise, from the runnable tasks of
+    ``/proc/loadavg`` at this instant, this one taken off; all usable cores where unknown."""
     cores = default_workers()
+    idle = _idle_since_start()
+    if idle is not None:
+        return max(1, min(cores, 1 + int(idle + 0.3)))
     try:
         with open("/proc/loadavg") as fh:
             running = int(fh.read().split()[3].split("/")[0])

@@ -172,6 +172,8 @@ def _quiet_dask() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .. import parallel
+    parallel.mark_start()        # how idle the cores are over the start-up decides the forked workers
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     parser = build_parser(argv)
     args = parser.parse_args(argv)
