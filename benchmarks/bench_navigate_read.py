@@ -7,9 +7,11 @@ Simulates the dataset (not timed) and writes it, then measures in one run:
 * the kernel alone: :func:`rins_cal.navigate.navigate` on the arrays in memory;
 * the read floor of the bytes navigate needs: ``dtheta`` and ``dv`` (48 bytes a sample)
   read into memory with ``readinto`` (warm page cache, as for the command);
-* navigate as the command does it, in-process: ``read_dataset(mmap=True)`` (memory-mapped
-  members, only ``dtheta``/``dv`` streamed in full with their CRC-32 checked chunk by
-  chunk, the truth attitude read at the output times only) + ``navigate``;
+* navigate as the library call does it, in-process: ``read_dataset(mmap=True)``
+  (memory-mapped members, only ``dtheta``/``dv`` streamed in full, their CRC-32 and
+  finiteness checked block by block on a second thread ahead of the kernel, the truth
+  attitude read at the output times only) + ``navigate``; the command starts that check
+  right after the read, before it imports the kernel's module (``check_ahead``);
   target: within 1.5x of kernel + floor;
 * the former reading, for comparison: ``read_dataset`` of every member in full;
 * the fresh command ``rins-cal navigate DATASET`` and the bare start-up of a Python that

@@ -42,7 +42,7 @@ from .config import InputError
 from .outputs import atomic_write, check_outputs
 from .imudata import ImuData
 
-__all__ = ["FORMAT", "VERSION", "write_dataset", "read_dataset", "iter_chunks", "content_id", "DatasetError",
+__all__ = ["FORMAT", "VERSION", "write_dataset", "read_dataset", "iter_chunks", "check_ahead", "content_id", "DatasetError",
            "load_schema", "validate_meta", "render_schema_markdown"]
 
 FORMAT = "rins-cal dataset"
@@ -510,50 +510,136 @@ def content_id(path: str | Path) -> str:
 
 # ----------------------------------------------------------------------------- streaming
 
+class _Checker:
+    """The CRC-32 of memory-mapped members and the finiteness of their floating-point rows,
+    block by block in row order, on a thread of its own (``zlib.crc32`` and numpy's sums
+    release the GIL, so it runs beside imports, numba's start and a compiled ``nogil``
+    consumer; it also touches the map's pages, so the consumer does not fault them in).
+    :meth:`wait` blocks until a row is checked; nothing is copied (the blocks are views of
+    the map)."""
+
+    BLOCK = 1 << 18
+
+    def __init__(self, names: tuple, arrays: list, members: list):
+        import threading
+        self.names, self.arrays, self.members = names, arrays, members
+        self.n = len(arrays[0])
+        self.rows = 0                       # rows checked in every member
+        self.bad: dict = {k: [] for k in names}    # non-finite rows found, per member
+        self.crc_ok: dict = {}
+        self.error = None
+        self.stopped = False
+        self.taken = False
+        self._cond = threading.Condition()
+        threading.Thread(target=self._run, name="rins-cal-check", daemon=True).start()
+
+    def _run(self):
+        try:
+            crcs = []
+            for path, m in self.members:
+                with open(path, "rb") as fh:
+                    fh.seek(m.data_start)
+                    crcs.append(zlib.crc32(fh.read(m.array_offset - m.data_start)))
+            for r0 in range(0, self.n, self.BLOCK):
+                if self.stopped:
+                    return
+                r1 = min(self.n, r0 + self.BLOCK)
+                found = []
+                for c, (k, a) in enumerate(zip(self.names, self.arrays)):
+                    p = a[r0:r1]
+                    crcs[c] = zlib.crc32(p, crcs[c])
+                    if p.dtype.kind == "f" and not math.isfinite(p.sum()) and not np.isfinite(p).all():  # sum: no copy
+                        found.append((k, r0 + np.flatnonzero(~np.isfinite(p).reshape(len(p), -1).all(axis=1))))
+                with self._cond:
+                    for k, rows in found:
+                        self.bad[k].append(rows)
+                    self.rows = r1
+                    self._cond.notify_all()
+            with self._cond:
+                self.crc_ok = {k: (c & 0xFFFFFFFF) == m.crc for k, c, (_, m) in zip(self.names, crcs, self.members)}
+                self._cond.notify_all()
+        except BaseException as exc:        # noqa: BLE001 - handed to the consumer
+            with self._cond:
+                self.error = exc
+                self._cond.notify_all()
+
+    def wait(self, row: int, *, crc: bool = False) -> None:
+        """Until rows ``0 .. row`` are checked (``crc``: the whole members, their CRCs
+        known); a failure of the thread raised here."""
+        with self._cond:
+            while self.error is None and (self.rows < row or (crc and not self.crc_ok)):
+                self._cond.wait()
+        if self.error is not None:
+            raise self.error
+
+    def first_bad(self, name: str, r0: int, r1: int):
+        """The first non-finite row of ``name`` in ``r0 .. r1`` (checked), or None."""
+        for rows in self.bad[name]:
+            inside = rows[(rows >= r0) & (rows < r1)]
+            if inside.size:
+                return int(inside[0])
+        return None
+
+
+def check_ahead(data: ImuData, names=("dtheta", "dv")) -> None:
+    """Start checking the memory-mapped members ``names`` of ``data`` (CRC-32, finiteness)
+    now, on a thread, for the next :func:`iter_chunks` over them: a command calls this
+    right after :func:`read_dataset` so the check runs while it imports and sets up."""
+    arrays = [getattr(data, k) for k in names]
+    infos = [getattr(a, "_rins_member", None) for a in arrays]
+    mapped = [i for i, info in enumerate(infos) if info is not None]
+    if mapped:
+        arrays[mapped[0]]._rins_checker = _Checker(tuple(names[i] for i in mapped), [arrays[i] for i in mapped],
+                                                   [infos[i] for i in mapped])
+
+
 def iter_chunks(data: ImuData, start: int = 0, stop: int | None = None, chunk: int = 1 << 21,
                 names=("dtheta", "dv")):
     """Yield ``(offset, [array chunk per name])`` for samples ``start .. stop`` in chunks of
     ``chunk`` rows (``offset`` counts from ``start``). Memory-mapped members of a file
-    (``read_dataset(..., mmap=True)``) are CRC-checked in the same pass: the CRC-32 runs
-    over the chunks as they are handed out (and over the rows outside ``start .. stop``,
-    which are read for the check only), and a mismatch raises :class:`DatasetError`
-    after the last chunk; increments are checked for NaN and inf chunk by chunk."""
+    (``read_dataset(..., mmap=True)``) are CRC-checked in the same pass, in row order over
+    the whole member (the rows outside ``start .. stop`` are read for the check only), and
+    a mismatch raises :class:`DatasetError` after the last chunk; a chunk is handed out
+    only once its rows are checked for NaN and inf. The check runs on a thread ahead of the
+    caller (:class:`_Checker`; started earlier by :func:`check_ahead`, or here), so a
+    compiled ``nogil`` consumer overlaps the reading; the same checks, the same chunks."""
     n = data.n
     stop = n if stop is None else stop
     arrays = [getattr(data, k) for k in names]
-    crcs = []
-    for name, a in zip(names, arrays):
-        info = getattr(a, "_rins_member", None)
-        if info is None:
-            crcs.append(None)
-            continue
-        path, m = info
-        with open(path, "rb") as fh:
-            fh.seek(m.data_start)
-            crc = zlib.crc32(fh.read(m.array_offset - m.data_start))
-        for c0 in range(0, start, chunk):
-            crc = zlib.crc32(np.ascontiguousarray(a[c0:min(start, c0 + chunk)]), crc)
-        crcs.append([crc, path, m])
-    for c0 in range(start, stop, chunk):
-        c1 = min(stop, c0 + chunk)
-        parts = [a[c0:c1] for a in arrays]
-        for name, p, c in zip(names, parts, crcs):
-            if c is not None:
-                c[0] = zlib.crc32(p, c[0])
-                if p.dtype.kind == "f" and not math.isfinite(p.sum()) and not np.isfinite(p).all():  # sum: no copy
-                    row = c0 + int(np.flatnonzero(~np.isfinite(p).reshape(len(p), -1).all(axis=1))[0])
-                    raise DatasetError(f"member {name!r} contains NaN or infinite values (first at sample {row})",
-                                       source=c[1], key=name, fix="remove or repair the samples")
-        yield c0 - start, parts
-    for name, a, c in zip(names, arrays, crcs):
-        if c is None:
-            continue
-        crc, path, m = c
-        for c0 in range(stop, n, chunk):
-            crc = zlib.crc32(np.ascontiguousarray(a[c0:min(n, c0 + chunk)]), crc)
-        if crc & 0xFFFFFFFF != m.crc:
-            raise DatasetError(f"member {name!r} fails its CRC-32 check: the file is corrupt", source=path, key=name,
-                               fix="copy or regenerate the file; results from it must not be used")
+    mapped = tuple(k for k, a in zip(names, arrays) if getattr(a, "_rins_member", None) is not None)
+    checker = None
+    if mapped:
+        first = getattr(data, mapped[0])
+        checker = getattr(first, "_rins_checker", None)
+        if checker is None or checker.taken or checker.names != mapped:
+            check_ahead(data, mapped)
+            checker = first._rins_checker
+        checker.taken = True                 # one consumer a check: a second stream starts its own
+        del first._rins_checker
+    finished = False
+    try:
+        for c0 in range(start, stop, chunk):
+            c1 = min(stop, c0 + chunk)
+            if checker is not None:
+                checker.wait(c1)
+                for k in mapped:
+                    row = checker.first_bad(k, c0, c1)
+                    if row is not None:
+                        raise DatasetError(f"member {k!r} contains NaN or infinite values (first at sample {row})",
+                                           source=getattr(data, k)._rins_member[0], key=k,
+                                           fix="remove or repair the samples")
+            yield c0 - start, [a[c0:c1] for a in arrays]
+        finished = True
+    finally:
+        if checker is not None and not finished:
+            checker.stopped = True           # a consumer that stops early (or failed): the thread ends
+    if checker is not None:
+        checker.wait(n, crc=True)
+        for k in mapped:
+            if not checker.crc_ok[k]:
+                raise DatasetError(f"member {k!r} fails its CRC-32 check: the file is corrupt",
+                                   source=getattr(data, k)._rins_member[0], key=k,
+                                   fix="copy or regenerate the file; results from it must not be used")
 
 
 # ----------------------------------------------------------------------------- docs

@@ -707,7 +707,7 @@ def _track(motion, site, t_first: float, h: float, n: int) -> np.ndarray:
 
 
 def navigate(data: ImuData, init: NavState | None = None, *, output_step: float | None = None,
-             chunk: int = 1 << 21, progress=None, vertical: str = "held") -> NavResult:
+             chunk: int = 1 << 19, progress=None, vertical: str = "held") -> NavResult:
     """Free-inertial navigation over ``data`` (compiled kernel).
 
     ``init`` defaults to :func:`initial_state` (true site, zero velocity, true attitude

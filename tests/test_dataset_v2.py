@@ -177,3 +177,33 @@ def test_documented_snippet_writes_a_dataset_navigate_reads(tmp_path, monkeypatc
     assert main(["navigate", "my.npz"]) == 0
     out = capsys.readouterr().out
     assert "TRMS" in out
+
+
+def test_checks_run_ahead_on_a_thread_block_by_block(tmp_path, monkeypatch):
+    """check_ahead starts the CRC and finiteness check of the mapped increments on a thread;
+    iter_chunks hands out the same chunks as slicing, each once its rows are checked, with
+    the check's blocks not aligned to the chunks; a NaN is named at its own sample whichever
+    block found it, an early stop ends the thread, and a second stream starts its own check."""
+    import rins_cal.dataset as ds
+    monkeypatch.setattr(ds._Checker, "BLOCK", 1000)
+    p = _third_party(tmp_path / "ok.npz", n=5000)
+    d = read_dataset(p, mmap=True)
+    ds.check_ahead(d)
+    checker = d.dtheta._rins_checker
+    got = list(iter_chunks(d, 3, 4999, chunk=777))
+    assert not hasattr(d.dtheta, "_rins_checker") and checker.crc_ok == {"dtheta": True, "dv": True}
+    assert np.array_equal(np.concatenate([c[0] for _, c in got]), np.asarray(d.dtheta[3:4999]))
+    assert [o for o, _ in got] == list(range(0, 4996, 777))
+    stream = iter_chunks(d, 0, None, chunk=500)      # its own check, stopped early
+    next(stream)
+    stream.close()
+    with np.load(p) as z:
+        parts = {k: z[k] for k in z.files}
+    parts["dv"][2500, 2] = np.nan                    # in the third block, in the fourth chunk of 777
+    bad = tmp_path / "nan.npz"
+    np.savez(bad, **parts)
+    seen = []
+    with pytest.raises(DatasetError, match="'dv' contains NaN.*sample 2500"):
+        for o, _ in iter_chunks(read_dataset(bad, mmap=True), chunk=777):
+            seen.append(o)
+    assert seen == [0, 777, 1554]                    # the chunk holding the NaN is never handed out

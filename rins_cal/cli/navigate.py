@@ -50,8 +50,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from ..dataset import read_dataset
-    from ..navigate import navigate
+    from ..dataset import check_ahead, read_dataset
 
     outputs = []
     if args.output:
@@ -71,6 +70,8 @@ def run(args) -> int:
         from alignment.state import read_aligned_state
         init = read_aligned_state(args.init).to_nav_state()
     data = read_dataset(args.dataset, members=("q_ns",), mmap=True)   # streamed: only dtheta, dv read in full
+    check_ahead(data)            # their CRC and finiteness checked on a thread from now, while numba loads
+    from ..navigate import navigate
     try:
         res = navigate(data, init, output_step=args.step, progress=Progress("navigate"), vertical=args.vertical)
     except ValueError as exc:
