@@ -19,6 +19,9 @@ AXES = {"E": np.array([1.0, 0.0, 0.0]), "N": np.array([0.0, 1.0, 0.0]), "U": np.
 def skew(v):
     """Cross-product matrix ``[v x]`` of ``(3,)`` or ``(n, 3)``."""
     v = np.asarray(v, dtype=float)
+    if v.shape == (3,):                    # one vector (a filter's every step): one array built
+        x, y, z = v.tolist()
+        return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     out = np.zeros(v.shape[:-1] + (3, 3))
     out[..., 0, 1] = -v[..., 2]
     out[..., 0, 2] = v[..., 1]
