@@ -1045,10 +1045,36 @@ def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coi
 
 
 @numba.njit(cache=True, nogil=True)
+def _fold(Xs, XEI, XOI, XEQ, XOQ):
+    """The node values ``Xs`` (N, 16) folded about the block's centre (the Chebyshev points are
+    symmetric: node N-1-k is node k reflected): the even parts ``(x_k + x_{N-1-k}) / 2`` (and the
+    middle node of an odd N) and the odd parts ``(x_k - x_{N-1-k}) / 2``, the integrand's 12
+    columns and the quaternion's 4 apart."""
+    nn = Xs.shape[0]
+    h = nn // 2
+    for k in range(h):
+        for c in range(12):
+            a = Xs[k, c]
+            b = Xs[nn - 1 - k, c]
+            XEI[k, c] = 0.5 * (a + b)
+            XOI[k, c] = 0.5 * (a - b)
+        for c in range(4):
+            a = Xs[k, 12 + c]
+            b = Xs[nn - 1 - k, 12 + c]
+            XEQ[k, c] = 0.5 * (a + b)
+            XOQ[k, c] = 0.5 * (a - b)
+    if nn % 2 == 1:
+        for c in range(12):
+            XEI[h, c] = Xs[h, c]
+        for c in range(4):
+            XEQ[h, c] = Xs[h, 12 + c]
+
+
+@numba.njit(cache=True, nogil=True)
 def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
                 ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
-                cheb_tau, w_int, w_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
-                field_n, integ_out, q_out, lab_out, turn_out, direct):
+                cheb_tau, u_int, d_int, u_end, d_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0,
+                cos0, h0, m0, n0c0, field_n, integ_out, q_out, lab_out, turn_out, direct):
     """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
     (2) from a block Chebyshev interpolant of the integrand in s and the attitude.
 
@@ -1056,26 +1082,37 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     the exact physics is evaluated at its N Chebyshev points (:func:`_cheb_block`), the gimbal
     of a stop or constant-rate turn applied there (:func:`_to_s_frame`, ``X`` (N, 16)); a
     whole sample inside that segment takes the integral of the interpolant over the sample
-    (``w_int[r] @ X``) and its attitude at the sample end (``w_end[r] @ X``, normalised), the
-    block's rows by two BLAS products. The samples a segment or phase boundary cuts and those
-    of a ramped turn are left to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors``
-    and ``steps`` are its block phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and
-    the degree are chosen so that the interpolant is exact to below round-off
-    (:func:`chebyshev_plan`). Each sample depends only on its block: the result does not
-    depend on chunks or threads."""
+    and its attitude at the sample end (normalised). Both are linear maps of the node values
+    whose rows come in mirror pairs (sample r and sample S-1-r, the end points p dt and
+    (S - p) dt): with the node values folded into even and odd parts about the block's centre
+    (:func:`_fold`), a pair is ``P +- Q``, ``P = U @ even``, ``Q = D @ odd`` (``u_int``,
+    ``d_int``, ``u_end``, ``d_end``: the rows of the first of each pair; half the
+    multiplications of the plain products), four BLAS products of the same shapes every
+    block. The samples a segment or phase boundary cuts and those of a ramped turn are left
+    to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors`` and ``steps`` are its block
+    phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and the degree are
+    chosen so that the interpolant is exact to below round-off (:func:`chebyshev_plan`).
+    Each sample depends only on its block: the result does not depend on chunks or threads.
+    The samples of a block and segment are written in one run (no division a sample)."""
     nseg = t0s.shape[0]
     nc = camp.shape[0]
     nn = cheb_tau.shape[0]
+    h = nn // 2
+    ne = nn - h
     seg = np.searchsorted(t0s, k0 * dt, side="right") - 1
     if seg < 0:
         seg = 0
     P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
     X = np.zeros((nn, 16))
     Xs = np.zeros((nn, 16))
-    XI = np.zeros((nn, 12))
-    XQ = np.zeros((nn, 4))
-    YI = np.zeros((S, 12))
-    YQ = np.zeros((S, 4))
+    XEI = np.zeros((ne, 12))
+    XOI = np.zeros((max(h, 1), 12))
+    XEQ = np.zeros((ne, 4))
+    XOQ = np.zeros((max(h, 1), 4))
+    PI = np.zeros((u_int.shape[0], 12))
+    QI = np.zeros((u_int.shape[0], 12))
+    PE = np.zeros((u_end.shape[0], 4))
+    QE = np.zeros((u_end.shape[0], 4))
     centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     cur = -1
     sseg = -1
@@ -1089,7 +1126,6 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
             direct[j] = True
             j += 1
             continue
-        direct[j] = False
         blk = k // S
         if blk != cur:
             cur = blk
@@ -1107,29 +1143,57 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
                     Xs[kk, c] = X[kk, c]
             _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
                         ph_c, prof_idx, prof_dur, prof_angle, Xs)
-            for kk in range(nn):
-                for c in range(12):
-                    XI[kk, c] = Xs[kk, c]
-                for c in range(4):
-                    XQ[kk, c] = Xs[kk, 12 + c]
-            YI = np.dot(w_int, XI)
-            YQ = np.dot(w_end, XQ)
-        r = k - blk * S
-        for v in range(4):
-            integ_out[j, v, 0] = YI[r, 3 * v]
-            integ_out[j, v, 1] = YI[r, 3 * v + 1]
-            integ_out[j, v, 2] = YI[r, 3 * v + 2]
-        w0 = YQ[r, 0]; w1 = YQ[r, 1]; w2 = YQ[r, 2]; w3 = YQ[r, 3]
-        f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
-        if w0 < 0.0:
-            f = -f
-        q_out[j, 0] = w0 * f
-        q_out[j, 1] = w1 * f
-        q_out[j, 2] = w2 * f
-        q_out[j, 3] = w3 * f
-        lab_out[j] = seg_labels[seg]
-        turn_out[j] = seg_turn[seg]
-        j += 1
+            _fold(Xs, XEI, XOI, XEQ, XOQ)
+            PI = np.dot(u_int, XEI)
+            PE = np.dot(u_end, XEQ)
+            if h > 0:
+                QI = np.dot(d_int, XOI)
+                QE = np.dot(d_end, XOQ)
+        # the run of samples of this block and segment: whole samples inside it, in this chunk
+        r0 = k - blk * S
+        r1 = min(S, r0 + m - j)
+        s_end = t0s[seg] + durs[seg]
+        t_next = t0s[seg + 1] if seg + 1 < nseg else 1e300
+        lab_s = seg_labels[seg]
+        turn_s = seg_turn[seg]
+        last = seg + 1 >= nseg
+        r = r0
+        while r < r1:
+            kk = blk * S + r
+            if r > r0 and not (kk * dt < t_next and (last or (kk + 1) * dt <= s_end)):
+                break
+            i = r
+            sg = 1.0
+            if 2 * r > S - 1:
+                i = S - 1 - r
+                sg = -1.0
+            jj = j + r - r0
+            for v in range(4):
+                integ_out[jj, v, 0] = PI[i, 3 * v] + sg * QI[i, 3 * v]
+                integ_out[jj, v, 1] = PI[i, 3 * v + 1] + sg * QI[i, 3 * v + 1]
+                integ_out[jj, v, 2] = PI[i, 3 * v + 2] + sg * QI[i, 3 * v + 2]
+            p = r + 1
+            ie = p
+            se = 1.0
+            if 2 * p > S:
+                ie = S - p
+                se = -1.0
+            w0 = PE[ie, 0] + se * QE[ie, 0]
+            w1 = PE[ie, 1] + se * QE[ie, 1]
+            w2 = PE[ie, 2] + se * QE[ie, 2]
+            w3 = PE[ie, 3] + se * QE[ie, 3]
+            f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
+            if w0 < 0.0:
+                f = -f
+            q_out[jj, 0] = w0 * f
+            q_out[jj, 1] = w1 * f
+            q_out[jj, 2] = w2 * f
+            q_out[jj, 3] = w3 * f
+            lab_out[jj] = lab_s
+            turn_out[jj] = turn_s
+            direct[jj] = False
+            r += 1
+        j += r - r0
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -1262,6 +1326,22 @@ def _lagrange_rows(tau, nodes, bary):
     return np.ascontiguousarray(rows)
 
 
+def _folded(w):
+    """Rows ``w`` (R, N) of a linear map of node values as ``(U, D)`` for the even and odd parts
+    of the values about the block's centre (:func:`_fold`): ``U[:, k] = w_k + w_{N-1-k}``
+    (k < N/2, and the middle node's ``w`` for an odd N), ``D[:, k] = w_k - w_{N-1-k}``; the row
+    itself is ``U @ even + D @ odd``, its mirror row (weights reversed) ``U @ even - D @ odd``."""
+    n = w.shape[1]
+    h = n // 2
+    u = w[:, :h] + w[:, ::-1][:, :h]
+    if n % 2:
+        u = np.concatenate([u, w[:, h:h + 1]], axis=1)
+    d = w[:, :h] - w[:, ::-1][:, :h]
+    if h == 0:
+        d = np.zeros((w.shape[0], 1))
+    return np.ascontiguousarray(u), np.ascontiguousarray(d)
+
+
 @functools.lru_cache(maxsize=None)
 def _legendre_rule(n):
     """Gauss-Legendre nodes and weights of n points (numpy's, once a process)."""
@@ -1290,6 +1370,10 @@ class _ChebTables:
         lg = _lagrange_rows(tg.ravel(), self.tau, bary).reshape(S, len(xg), N)
         self.w_int = np.ascontiguousarray(np.einsum("g,rgk->rk", 0.5 * dt * wg, lg))
         self.w_end = _lagrange_rows((r + 1.0) * dt, self.tau, bary)
+        # the mirror-pair form (cheb_kernel): sample r and S-1-r, end points p dt and (S-p) dt
+        # (p = 0 .. S: the rows of p <= S/2), rows of the first of each pair folded over the nodes
+        self.u_int, self.d_int = _folded(self.w_int[:(S + 1) // 2])
+        self.u_end, self.d_end = _folded(_lagrange_rows(np.arange(S // 2 + 1) * dt, self.tau, bary))
         ph = np.multiply.outer(self.tau, omega)
         self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
 
@@ -1448,7 +1532,7 @@ class QuadraturePath:
             amp, omega, start, drift, mean, hm = self.ch_args
             timeline = (tl.t0, tl.duration, self.kinds, tl.rate, self.axes, self.mat_bs0, self.q_bs0, self.coil,
                         ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle, self.labels, self.turns)
-            tables = (self.phasors.steps, cb.off, cb.tau, cb.w_int, cb.w_end, amp, omega, start, drift, mean, hm,
+            tables = (self.phasors.steps, cb.off, cb.tau, cb.u_int, cb.d_int, cb.u_end, cb.d_end, amp, omega, start, drift, mean, hm,
                       self.lever)
             # the field; the direct kernel's steps, offsets, static vectors and attitude, rule
             rest = (self.geo[6], self.phasors.steps, self.phasors.offsets, self.vec0, self.q_nb0, GL_X, GL_W)
