@@ -76,6 +76,7 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -477,14 +478,26 @@ def _rot_into(axes, seg, ang, mat_bs0, out):
         out[2, j] = r20 * a0 + r21 * a1 + r22 * a2
 
 
+#: samples whose white-noise draws :func:`errors_kernel` makes at a time
+NOISE_BATCH = 512
+
+
 @numba.njit(cache=True, nogil=True)
-def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, rng_g, sg, rng_a, sa,
-                  dth_out, dv_out):
-    """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
-    over the interval) and the white noise (three draws a sample of each generator, in axis
-    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order. The
-    matrices and the lag's state are held in scalars through the loop (the arrays written
-    could alias them for the compiler)."""
+def _draw_normals(rng, sigma, out, n):
+    """``out[:n]`` = sigma times the generator's next n standard normals, in order (0 if sigma is 0: none drawn)."""
+    if sigma > 0.0:
+        for i in range(n):
+            out[i] = rng.standard_normal() * sigma
+    else:
+        for i in range(n):
+            out[i] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na, dth_out, dv_out):
+    """The deterministic errors and the thermal lag of samples j0 .. j1-1 plus the white noise
+    ``ng``, ``na`` (three a sample, in axis order). No calls in the loop: the matrices and the
+    lag's state stay in registers (a call, such as a draw, would spill them every sample)."""
     g00 = gm[0, 0]; g01 = gm[0, 1]; g02 = gm[0, 2]
     g10 = gm[1, 0]; g11 = gm[1, 1]; g12 = gm[1, 2]
     g20 = gm[2, 0]; g21 = gm[2, 1]; g22 = gm[2, 2]
@@ -502,7 +515,7 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
     ts0 = tau_state[0]; ts1 = tau_state[1]; ts2 = tau_state[2]
     lag = tau_c > 0.0
     omd = 1.0 - decay
-    for j in range(m):
+    for j in range(j0, j1):
         u0 = integ[j, 3, 0]
         u1 = integ[j, 3, 1]
         u2 = integ[j, 3, 2]
@@ -523,18 +536,38 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
         w0 = integ[j, 0, 0]; w1 = integ[j, 0, 1]; w2 = integ[j, 0, 2]
         f0 = integ[j, 1, 0]; f1 = integ[j, 1, 1]; f2 = integ[j, 1, 2]
         b0 = integ[j, 2, 0]; b1 = integ[j, 2, 1]; b2 = integ[j, 2, 2]
+        o = 3 * (j - j0)
         dth_out[j, 0] = (g00 * w0 + g01 * w1 + g02 * w2 + bg0 + s00 * b0 + s01 * b1 + s02 * b2
-                         + h00 * t0 + h01 * t1 + h02 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-        dv_out[j, 0] = (a00 * f0 + a01 * f1 + a02 * f2 + ba0 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + h00 * t0 + h01 * t1 + h02 * t2 + ng[o])
+        dv_out[j, 0] = a00 * f0 + a01 * f1 + a02 * f2 + ba0 + na[o]
         dth_out[j, 1] = (g10 * w0 + g11 * w1 + g12 * w2 + bg1 + s10 * b0 + s11 * b1 + s12 * b2
-                         + h10 * t0 + h11 * t1 + h12 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-        dv_out[j, 1] = (a10 * f0 + a11 * f1 + a12 * f2 + ba1 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + h10 * t0 + h11 * t1 + h12 * t2 + ng[o + 1])
+        dv_out[j, 1] = a10 * f0 + a11 * f1 + a12 * f2 + ba1 + na[o + 1]
         dth_out[j, 2] = (g20 * w0 + g21 * w1 + g22 * w2 + bg2 + s20 * b0 + s21 * b1 + s22 * b2
-                         + h20 * t0 + h21 * t1 + h22 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-        dv_out[j, 2] = (a20 * f0 + a21 * f1 + a22 * f2 + ba2 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + h20 * t0 + h21 * t1 + h22 * t2 + ng[o + 2])
+        dv_out[j, 2] = a20 * f0 + a21 * f1 + a22 * f2 + ba2 + na[o + 2]
     tau_state[0] = ts0
     tau_state[1] = ts1
     tau_state[2] = ts2
+
+
+@numba.njit(cache=True, nogil=True)
+def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, rng_g, sg, rng_a, sa,
+                  dth_out, dv_out):
+    """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
+    over the interval) and the white noise (three draws a sample of each generator, in axis
+    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order. The
+    draws are made :data:`NOISE_BATCH` samples at a time (each generator's own sequence, so
+    the same numbers as drawing them sample by sample), the arithmetic by
+    :func:`_errors_batch`."""
+    ng = np.empty(3 * NOISE_BATCH)
+    na = np.empty(3 * NOISE_BATCH)
+    for j0 in range(0, m, NOISE_BATCH):
+        j1 = min(m, j0 + NOISE_BATCH)
+        _draw_normals(rng_g, sg, ng, 3 * (j1 - j0))
+        _draw_normals(rng_a, sa, na, 3 * (j1 - j0))
+        _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na,
+                      dth_out, dv_out)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -1378,6 +1411,37 @@ class _ChebTables:
         self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
 
 
+#: the plans and tables of the runs so far: a Monte Carlo or a benchmark simulates the same
+#: motion many times, and these depend on the motion's spectrum and the sample rate only
+_PLANS: dict = {}
+_TABLES: dict = {}
+
+
+def _key(*xs):
+    return tuple(x.tobytes() + str(x.dtype).encode() if isinstance(x, np.ndarray) else float(x) for x in xs)
+
+
+def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples):
+    """:func:`chebyshev_plan`, once for each spectrum, rate and segment length (a few kept)."""
+    key = _key(np.asarray(amp, float), np.asarray(omega, float), np.asarray(start, np.int64),
+               np.asarray(drift, float), dt, rate, seg_samples)
+    if key not in _PLANS:
+        if len(_PLANS) > 32:
+            _PLANS.clear()
+        _PLANS[key] = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+    return _PLANS[key]
+
+
+def _cached_tables(S, N, dt, omega):
+    """:class:`_ChebTables`, once for each block, degree, sample interval and spectrum (read only)."""
+    key = _key(S, N, dt, np.asarray(omega, float))
+    if key not in _TABLES:
+        if len(_TABLES) > 8:
+            _TABLES.clear()
+        _TABLES[key] = _ChebTables(S, N, dt, omega)
+    return _TABLES[key]
+
+
 class _Phasors:
     """The phasor tables of :func:`quadrature_kernel` for one run: ``exp(i omega j dt)`` for
     ``j = 0 .. PHASOR_BLOCK`` (``steps``), the Gauss-Legendre node offsets, and the block
@@ -1468,6 +1532,8 @@ class QuadraturePath:
         self.turns = timeline.turn.astype(np.int16)
         self.lever = np.ascontiguousarray(lever, dtype=float)
         self.gpool = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
+        #: the second thread's share of a started chunk (:meth:`start`), balanced as chunks go
+        self.share = 0.75
         self.vec0 = np.ascontiguousarray(np.asarray(vecs_b, dtype=float)[None])
         # a scheme visits few attitudes: convert each distinct one (bit pattern) once
         _, first, inv = np.unique(self.mat_bs0.reshape(-1, 9).view(np.dtype((np.void, 72))).ravel(),
@@ -1499,9 +1565,9 @@ class QuadraturePath:
             const = (self.kinds != 0) & (tabs[0] < 0)
             rate = float(np.max(np.abs(timeline.rate[const]))) if np.any(const) else 0.0
             seg_samples = float(np.mean(timeline.duration)) / dt if len(timeline) else np.inf
-            self.plan = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+            self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples)
             if self.plan is not None:
-                self.cheb = _ChebTables(self.plan[0], self.plan[1], dt, omega)
+                self.cheb = _cached_tables(self.plan[0], self.plan[1], dt, omega)
         if not self.fused:
             prof_idx, ph_start, ph_n, ph_t = tabs[:4]
             bnd = [timeline.t0]
@@ -1540,24 +1606,59 @@ class QuadraturePath:
                           for _ in range(2)]
         return self._tabs
 
-    def start(self, k0, m, integ, q, lab, turn, share=0.5):
+    def start(self, k0, m, integ, q, lab, turn, share=None):
         """:meth:`ideal` in two steps: the first ``share`` of the samples (at a block boundary)
         starts on the second thread now; the returned ``finish()`` computes the rest on the
         calling thread and waits for both. Between the two the caller may do other work (the
         previous chunk's sensor errors): the ideal increments then overlap it. The same data
         as :meth:`ideal` for any ``share``. Without a second thread, or off the block Chebyshev
-        path, ``finish()`` does all of it."""
+        path, ``finish()`` does all of it.
+
+        ``share`` None: balanced from the previous calls (:attr:`share`): the threads' end
+        times measured, the split moved by half the samples that would have made them end
+        together (the caller's work between the two steps included). Only the split moves:
+        the data are the same."""
         if self.plan is None or self.gpool is None:
             return lambda: self.ideal(k0, m, integ, q, lab, turn)
-        calls = self._cheb_calls(k0, m, integ, q, lab, turn, share)
-        futs = [self.gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+        auto = share is None
+        calls = self._cheb_calls(k0, m, integ, q, lab, turn, self.share if auto else share)
+        if len(calls) < 2:
+            return lambda: calls[0][0](*calls[0][1:])
+        side_t = [0.0, 0.0]
+
+        def side(fn, *a):
+            t = time.perf_counter()
+            fn(*a)
+            side_t[0], side_t[1] = t, time.perf_counter()
+
+        fut = self.gpool.submit(side, *calls[0])
 
         def finish():
             fn, *a = calls[-1]
+            t = time.perf_counter()
             fn(*a)
-            for f in futs:
-                f.result()
+            t_main = time.perf_counter()
+            fut.result()
+            if auto:
+                n_side, n_main = calls[0][3], calls[-1][3]
+                rate = (side_t[1] - side_t[0]) / n_side + (t_main - t) / n_main
+                if rate > 0.0:
+                    # > 0: the second thread sat idle that long; move samples to it
+                    x = (t_main - side_t[1]) / rate
+                    self.share = min(0.97, max(0.5, self.share + 0.5 * x / m))
         return finish
+
+    @staticmethod
+    def chunks(n, chunk):
+        """``(k0, m)`` of the chunks of n samples for a caller that overlaps a chunk's other work
+        with the next chunk's :meth:`start`: chunks of ``chunk`` samples, the rest split so that
+        the last (whose other work overlaps nothing) is at most an eighth of a chunk."""
+        out = [(k0, min(chunk, n - k0)) for k0 in range(0, n, chunk)]
+        k0, m = out[-1]
+        tail = max(1, chunk // 8)
+        if len(out) > 1 and m > tail:
+            out[-1:] = [(k0, m - tail), (k0 + m - tail, tail)]
+        return out
 
     def _cheb_calls(self, k0, m, integ, q, lab, turn, share):
         """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at a block

@@ -777,19 +777,20 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         compactor = None
         if tstate is not None and timing.drop_rate > 0:
             compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
-        for k0 in range(0, n, chunk):
-            m = min(chunk, n - k0)
+        # the last chunk's errors overlap nothing: it is made small (QuadraturePath.chunks)
+        bounds = QuadraturePath.chunks(n, chunk)
+        for ci, (k0, m) in enumerate(bounds):
             sl = slice(k0, k0 + m)
             side = []
             if encoder is not None:
                 side.append(pool.submit(encoder_kernel, k0, *enc_args, encoder[sl], enc_state))
             if tstate is not None:
                 side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
-            integ = integs[(k0 // chunk) % 2]
-            (started or qpath.start(k0, m, integ[:m], q[sl], lab[sl], turn[sl]))()
-            k1, m1 = k0 + m, min(chunk, n - k0 - m)
-            started = qpath.start(k1, m1, integs[(k1 // chunk) % 2][:m1], q[k1:k1 + m1], lab[k1:k1 + m1],
-                                  turn[k1:k1 + m1], share=0.65) if m1 > 0 else None
+            integ = integs[ci % 2]
+            (started or qpath.start(k0, m, integ[:m], q[sl], lab[sl], turn[sl], share=0.5))()
+            k1, m1 = bounds[ci + 1] if ci + 1 < len(bounds) else (n, 0)
+            started = qpath.start(k1, m1, integs[(ci + 1) % 2][:m1], q[k1:k1 + m1], lab[k1:k1 + m1],
+                                  turn[k1:k1 + m1]) if m1 > 0 else None
             errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
                           am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
             if paper is not None:

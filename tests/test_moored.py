@@ -381,14 +381,78 @@ def test_started_chunks_equal_the_ideal_increments():
     field = np.array([2e-5, 3e-5, -4e-5])
     n = 10000
     res = []
-    for threads, chunk, share in ((1, n, 0.5), (2, 3000, 0.65), (2, 4096, 0.2)):
+    shares = []
+    for threads, chunk, share in ((1, n, 0.5), (2, 3000, 0.65), (2, 4096, 0.2), (2, 1000, None)):
         qp = QuadraturePath(tl, _phase_tables(tl), mot, vecs, sc.mat_nb, mot.lever_b, sc.site, field, sc.dt, chunk,
                             threads)
         out = np.empty((n, 4, 3)), np.empty((n, 4)), np.empty(n, np.int8), np.empty(n, np.int16)
-        for k0 in range(0, n, chunk):
-            sl = slice(k0, min(n, k0 + chunk))
-            qp.start(k0, sl.stop - k0, *(x[sl] for x in out), share=share)()
+        for k0, m in QuadraturePath.chunks(n, chunk):
+            sl = slice(k0, k0 + m)
+            qp.start(k0, m, *(x[sl] for x in out), share=share)()
+            shares.append(qp.share)
         qp.close()
         res.append(out)
     for r in res[1:]:
         assert all(np.array_equal(a, b) for a, b in zip(res[0], r))
+    # the balanced split (share None) moves, within its bounds
+    assert all(0.5 <= s <= 0.97 for s in shares) and len(set(shares)) > 1
+
+
+def test_chunks_cover_the_run_with_a_small_last_chunk():
+    """QuadraturePath.chunks: consecutive, covering n, the last at most an eighth of a chunk."""
+    from rins_cal.kinematics import QuadraturePath
+
+    for n, chunk in ((720000, 65536), (65536, 65536), (65537, 65536), (100, 65536), (131072, 4096), (9, 8)):
+        b = QuadraturePath.chunks(n, chunk)
+        assert b[0][0] == 0 and all(a[0] + a[1] == c[0] for a, c in zip(b, b[1:]))
+        assert b[-1][0] + b[-1][1] == n and all(0 < m <= chunk for _, m in b)
+        if len(b) > 1:
+            assert b[-1][1] <= max(1, chunk // 8)
+
+
+def test_folded_rows_equal_the_plain_map_and_its_mirror():
+    """The mirror-pair form of the block interpolant's maps (rins_cal.kinematics._folded,
+    _fold): U @ even + D @ odd is the row applied to the node values, U @ even - D @ odd the
+    row with its weights reversed (the mirror sample), for odd and even node counts."""
+    from rins_cal.kinematics import _fold, _folded
+
+    rng = np.random.default_rng(5)
+    for nn in (7, 8, 23):
+        w = rng.standard_normal((5, nn))
+        x = rng.standard_normal((nn, 16))
+        u, d = _folded(w)
+        h = nn // 2
+        xe, xo = np.zeros((nn - h, 12)), np.zeros((max(h, 1), 12))
+        qe, qo = np.zeros((nn - h, 4)), np.zeros((max(h, 1), 4))
+        _fold(x, xe, xo, qe, qo)
+        even, odd = np.hstack([xe, qe]), np.hstack([xo, qo])
+        assert np.allclose(u @ even + d @ odd, w @ x, rtol=0, atol=1e-13)
+        assert np.allclose(u @ even - d @ odd, w[:, ::-1] @ x, rtol=0, atol=1e-13)
+
+
+def test_errors_kernel_draws_in_sample_order_across_batches():
+    """errors_kernel draws its white noise NOISE_BATCH samples at a time: the noise equals
+    numpy's standard_normal((m, 3)) of each generator (the same stream sample by sample),
+    for chunks that are not multiples of the batch, and the deterministic part is G w + b dt."""
+    from rins_cal.kinematics import NOISE_BATCH, errors_kernel
+
+    m = 2 * NOISE_BATCH + 77
+    rng = np.random.default_rng(2)
+    integ = rng.standard_normal((m, 4, 3)) * 1e-3
+    gm = np.eye(3) + 1e-4 * rng.standard_normal((3, 3))
+    am = np.eye(3) + 1e-4 * rng.standard_normal((3, 3))
+    bg, ba = 1e-7 * rng.standard_normal(3), 1e-4 * rng.standard_normal(3)
+    z = np.zeros((3, 3))
+    dth, dv = np.empty((m, 3)), np.empty((m, 3))
+    rg, ra = np.random.default_rng(11), np.random.default_rng(12)
+    for k0, k1 in ((0, 300), (300, 300 + NOISE_BATCH + 1), (300 + NOISE_BATCH + 1, m)):
+        errors_kernel(k1 - k0, 0.01, integ[k0:k1], gm, bg, z, z, np.zeros(3), 0.0, 0.0, am, ba, rg, 2e-8, ra, 3e-6,
+                      dth[k0:k1], dv[k0:k1])
+    ng = np.random.default_rng(11).standard_normal((m, 3)) * 2e-8
+    na = np.random.default_rng(12).standard_normal((m, 3)) * 3e-6
+    assert np.allclose(dth - ng, integ[:, 0] @ gm.T + bg * 0.01, rtol=0, atol=1e-18)
+    assert np.allclose(dv - na, integ[:, 1] @ am.T + ba * 0.01, rtol=0, atol=1e-15)
+    # the noise alone: bit for bit
+    errors_kernel(m, 0.01, np.zeros((m, 4, 3)), z, np.zeros(3), z, z, np.zeros(3), 0.0, 0.0, z, np.zeros(3),
+                  np.random.default_rng(11), 2e-8, np.random.default_rng(12), 3e-6, dth, dv)
+    assert np.array_equal(dth, ng) and np.array_equal(dv, na)
