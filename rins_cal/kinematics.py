@@ -1081,26 +1081,26 @@ def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coi
 def _fold(Xs, XEI, XOI, XEQ, XOQ):
     """The node values ``Xs`` (N, 16) folded about the block's centre (the Chebyshev points are
     symmetric: node N-1-k is node k reflected): the even parts ``(x_k + x_{N-1-k}) / 2`` (and the
-    middle node of an odd N) and the odd parts ``(x_k - x_{N-1-k}) / 2``, the integrand's 12
-    columns and the quaternion's 4 apart."""
+    middle node of an odd N) and the odd parts ``(x_k - x_{N-1-k}) / 2``, transposed (a column a
+    node), the integrand's 12 columns and the quaternion's 4 apart."""
     nn = Xs.shape[0]
     h = nn // 2
     for k in range(h):
         for c in range(12):
             a = Xs[k, c]
             b = Xs[nn - 1 - k, c]
-            XEI[k, c] = 0.5 * (a + b)
-            XOI[k, c] = 0.5 * (a - b)
+            XEI[c, k] = 0.5 * (a + b)
+            XOI[c, k] = 0.5 * (a - b)
         for c in range(4):
             a = Xs[k, 12 + c]
             b = Xs[nn - 1 - k, 12 + c]
-            XEQ[k, c] = 0.5 * (a + b)
-            XOQ[k, c] = 0.5 * (a - b)
+            XEQ[c, k] = 0.5 * (a + b)
+            XOQ[c, k] = 0.5 * (a - b)
     if nn % 2 == 1:
         for c in range(12):
-            XEI[h, c] = Xs[h, c]
+            XEI[c, h] = Xs[h, c]
         for c in range(4):
-            XEQ[h, c] = Xs[h, 12 + c]
+            XEQ[c, h] = Xs[h, 12 + c]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1119,9 +1119,9 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     whose rows come in mirror pairs (sample r and sample S-1-r, the end points p dt and
     (S - p) dt): with the node values folded into even and odd parts about the block's centre
     (:func:`_fold`), a pair is ``P +- Q``, ``P = U @ even``, ``Q = D @ odd`` (``u_int``,
-    ``d_int``, ``u_end``, ``d_end``: the rows of the first of each pair; half the
+    ``d_int``, ``u_end``, ``d_end``: the rows of the first of each pair, transposed; half the
     multiplications of the plain products), four BLAS products of the same shapes every
-    block. The samples a segment or phase boundary cuts and those of a ramped turn are left
+    block (``even^T @ U^T``: the long side the rows, the faster shape for BLAS). The samples a segment or phase boundary cuts and those of a ramped turn are left
     to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors`` and ``steps`` are its block
     phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and the degree are
     chosen so that the interpolant is exact to below round-off (:func:`chebyshev_plan`).
@@ -1138,14 +1138,14 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
     X = np.zeros((nn, 16))
     Xs = np.zeros((nn, 16))
-    XEI = np.zeros((ne, 12))
-    XOI = np.zeros((max(h, 1), 12))
-    XEQ = np.zeros((ne, 4))
-    XOQ = np.zeros((max(h, 1), 4))
-    PI = np.zeros((u_int.shape[0], 12))
-    QI = np.zeros((u_int.shape[0], 12))
-    PE = np.zeros((u_end.shape[0], 4))
-    QE = np.zeros((u_end.shape[0], 4))
+    XEI = np.zeros((12, ne))
+    XOI = np.zeros((12, d_int.shape[0]))
+    XEQ = np.zeros((4, ne))
+    XOQ = np.zeros((4, d_int.shape[0]))
+    PI = np.zeros((12, u_int.shape[1]))
+    QI = np.zeros((12, u_int.shape[1]))
+    PE = np.zeros((4, u_end.shape[1]))
+    QE = np.zeros((4, u_end.shape[1]))
     centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     cur = -1
     sseg = -1
@@ -1177,11 +1177,11 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
             _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
                         ph_c, prof_idx, prof_dur, prof_angle, Xs)
             _fold(Xs, XEI, XOI, XEQ, XOQ)
-            PI = np.dot(u_int, XEI)
-            PE = np.dot(u_end, XEQ)
+            np.dot(XEI, u_int, PI)
+            np.dot(XEQ, u_end, PE)
             if h > 0:
-                QI = np.dot(d_int, XOI)
-                QE = np.dot(d_end, XOQ)
+                np.dot(XOI, d_int, QI)
+                np.dot(XOQ, d_end, QE)
         # the run of samples of this block and segment: whole samples inside it, in this chunk
         r0 = k - blk * S
         r1 = min(S, r0 + m - j)
@@ -1202,19 +1202,19 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
                 sg = -1.0
             jj = j + r - r0
             for v in range(4):
-                integ_out[jj, v, 0] = PI[i, 3 * v] + sg * QI[i, 3 * v]
-                integ_out[jj, v, 1] = PI[i, 3 * v + 1] + sg * QI[i, 3 * v + 1]
-                integ_out[jj, v, 2] = PI[i, 3 * v + 2] + sg * QI[i, 3 * v + 2]
+                integ_out[jj, v, 0] = PI[3 * v, i] + sg * QI[3 * v, i]
+                integ_out[jj, v, 1] = PI[3 * v + 1, i] + sg * QI[3 * v + 1, i]
+                integ_out[jj, v, 2] = PI[3 * v + 2, i] + sg * QI[3 * v + 2, i]
             p = r + 1
             ie = p
             se = 1.0
             if 2 * p > S:
                 ie = S - p
                 se = -1.0
-            w0 = PE[ie, 0] + se * QE[ie, 0]
-            w1 = PE[ie, 1] + se * QE[ie, 1]
-            w2 = PE[ie, 2] + se * QE[ie, 2]
-            w3 = PE[ie, 3] + se * QE[ie, 3]
+            w0 = PE[0, ie] + se * QE[0, ie]
+            w1 = PE[1, ie] + se * QE[1, ie]
+            w2 = PE[2, ie] + se * QE[2, ie]
+            w3 = PE[3, ie] + se * QE[3, ie]
             f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
             if w0 < 0.0:
                 f = -f
@@ -1405,8 +1405,10 @@ class _ChebTables:
         self.w_end = _lagrange_rows((r + 1.0) * dt, self.tau, bary)
         # the mirror-pair form (cheb_kernel): sample r and S-1-r, end points p dt and (S-p) dt
         # (p = 0 .. S: the rows of p <= S/2), rows of the first of each pair folded over the nodes
-        self.u_int, self.d_int = _folded(self.w_int[:(S + 1) // 2])
-        self.u_end, self.d_end = _folded(_lagrange_rows(np.arange(S // 2 + 1) * dt, self.tau, bary))
+        # (transposed: a row a node, for the products node values^T @ weights^T)
+        self.u_int, self.d_int = (np.ascontiguousarray(x.T) for x in _folded(self.w_int[:(S + 1) // 2]))
+        self.u_end, self.d_end = (np.ascontiguousarray(x.T) for x in
+                                  _folded(_lagrange_rows(np.arange(S // 2 + 1) * dt, self.tau, bary)))
         ph = np.multiply.outer(self.tau, omega)
         self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
 

@@ -422,10 +422,10 @@ def test_folded_rows_equal_the_plain_map_and_its_mirror():
         x = rng.standard_normal((nn, 16))
         u, d = _folded(w)
         h = nn // 2
-        xe, xo = np.zeros((nn - h, 12)), np.zeros((max(h, 1), 12))
-        qe, qo = np.zeros((nn - h, 4)), np.zeros((max(h, 1), 4))
+        xe, xo = np.zeros((12, nn - h)), np.zeros((12, h))
+        qe, qo = np.zeros((4, nn - h)), np.zeros((4, h))
         _fold(x, xe, xo, qe, qo)
-        even, odd = np.hstack([xe, qe]), np.hstack([xo, qo])
+        even, odd = np.vstack([xe, qe]).T, np.vstack([xo, qo]).T
         assert np.allclose(u @ even + d @ odd, w @ x, rtol=0, atol=1e-13)
         assert np.allclose(u @ even - d @ odd, w[:, ::-1] @ x, rtol=0, atol=1e-13)
 
