@@ -42,9 +42,11 @@ chunks) the exact physics above is evaluated at N Chebyshev points of the second
 (:func:`_cheb_block`, the channels by the block phasors below), and a sample's integrals and
 end attitude come from the degree N-1 interpolant. Inside a stop or a constant-rate turn the
 whole integrand in s (the gimbal applied at the N points, :func:`_to_s_frame`) is interpolated:
-the block's integrals and attitudes are two fixed matrix products (the integrals of the
-Lagrange basis over each sample, its values at each sample end: two BLAS products of the same
-shape every block); the samples a segment or phase boundary cuts and those of a ramped turn
+the block's integrals and attitudes are fixed linear maps of the node values (the integrals of
+the Lagrange basis over each sample, its values at each sample end), taken in mirror pairs
+(sample r and S-1-r: the node values folded into even and odd parts about the block's centre,
+:func:`_fold`, half the multiplications; four BLAS products of the same shapes every block),
+the samples of a block written in one run; the samples a segment or phase boundary cuts and those of a ramped turn
 are the direct kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
 and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
 an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
