@@ -19,7 +19,9 @@ at every Gauss-Legendre node and sample end) its reference in the same run. It i
 each with the jo2023 errors plus accelerometer white noise (the errors kernel and its 6
 normal draws a sample are part of the figure) and, to isolate the kinematics, without
 errors. The reference in the same run is the closed-form path (static base, constant-rate
-turns) with the same errors. The column "kernel" is the path's kernel alone on one thread
+turns) with the same errors. ``--against REV`` also times case (m) with the errors at a git
+revision (its own rins_cal from ``git archive``) and at this checkout, each in fresh
+processes taking turns (the machine's load alike for both), and compares the outputs. The column "kernel" is the path's kernel alone on one thread
 (``QuadraturePath.ideal``), in ns a sample; "direct kernel" the same with
 ``method="direct"`` (the physics at every node). The data do not depend on ``--threads``.
 """
@@ -47,6 +49,8 @@ def main(argv=None):
     ap.add_argument("--hours", type=float, default=1.0, help="simulated duration (default 1 h)")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions, best is kept (default 3)")
     ap.add_argument("--threads", type=int, default=2, help="simulator threads (default 2)")
+    ap.add_argument("--against", metavar="REV", help="also time case (m) at this git revision and at this checkout "
+                                                      "in fresh processes, taking turns")
     args = ap.parse_args(argv)
     sc = load_scenario("jo2023")
     field = sc.field_n()
@@ -90,9 +94,75 @@ def main(argv=None):
                 moored[name] = n / t.wall
             print(f"| {label} | {name} | {n / t.wall / 1e6:.2f} M | {n / t.cpu / 1e6:.2f} M | {t.wall:.3f} s | "
                   f"{t.wall / ref.wall:.2f} | {ker} | {direct} |")
+    if args.against:
+        _against(args.against, args.hours, args.repeat, th)
     w = moored["jo2023 + VRW"]
     print(f"target (issue 11): the moored ship (m) with the jo2023 errors at 5 M samples/s wall: "
           f"{'met' if w >= 5e6 else 'NOT met'} ({w / 1e6:.2f} M); load average at the end "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+_MOORED_AT = """
+import sys, time
+import numpy as np
+from rins_cal import units
+from rins_cal.moored import load_motion
+from rins_cal.scenario import load_scenario
+from rins_cal.simulate import simulate
+sc = load_scenario("jo2023")
+field = sc.field_n()
+errors = sc.errors.__class__(**{**sc.errors.__dict__, "accel_vrw": 0.001 * units.M_PER_S_PER_SQRT_H}).draw(sc.seed, 0)
+motion = load_motion("moored-5deg-8s")
+duration, repeat, threads, out = float(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+run = lambda d: simulate(sc, errors, duration=d, field_n=field, base=motion, threads=threads)
+run(60.0)
+wall = float("inf")
+for _ in range(repeat):
+    t0 = time.perf_counter()
+    d = run(duration)
+    wall = min(wall, time.perf_counter() - t0)
+np.savez(out, dtheta=d.dtheta, dv=d.dv, q_ns=d.q_ns, label=d.label)
+print(wall, __import__("rins_cal").__file__)
+"""
+
+
+def _against(rev, hours, repeat, threads, rounds=3):
+    """Case (m) with the errors at git revision ``rev`` and at this checkout, each in fresh
+    processes (``rounds`` each, taking turns, best of ``repeat`` inside each): the best walls,
+    their ratio and the largest differences of the outputs."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    duration = hours * units.HOUR
+    n = int(round(duration * load_scenario("jo2023").rate_hz))
+    with tempfile.TemporaryDirectory(prefix="bench_kinematics_") as tmp:
+        src = Path(tmp) / "rev"
+        src.mkdir()
+        arch = subprocess.run(["git", "-C", str(root), "archive", rev, "rins_cal"], check=True,
+                              capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(src)], input=arch, check=True)
+        best = {"rev": float("inf"), "here": float("inf")}
+        for _ in range(rounds):
+            for name, path in (("rev", src), ("here", root)):
+                out = Path(tmp) / f"{name}.npz"
+                r = subprocess.run([sys.executable, "-c", _MOORED_AT, str(duration), str(repeat), str(threads),
+                                    str(out)], env=dict(os.environ, PYTHONPATH=str(path)), cwd=tmp, capture_output=True, text=True)
+                if r.returncode != 0:
+                    raise SystemExit(f"case (m) at {name} failed: {r.stderr[-2000:]}")
+                wall, used = r.stdout.split()
+                if not Path(used).resolve().is_relative_to(Path(path).resolve()):
+                    raise SystemExit(f"the package of {name} was not the one imported ({used})")
+                best[name] = min(best[name], float(wall))
+        with np.load(Path(tmp) / "rev.npz") as a, np.load(Path(tmp) / "here.npz") as b:
+            diff = {k: float(np.abs(a[k] - b[k]).max()) for k in ("dtheta", "dv", "q_ns")}
+            same_labels = bool(np.array_equal(a["label"], b["label"]))
+    print(f"(m) with the errors, fresh processes taking turns ({rounds} each, best of {repeat} in each): at {rev} "
+          f"{n / best['rev'] / 1e6:.2f} M samples/s, here {n / best['here'] / 1e6:.2f} M: "
+          f"{best['rev'] / best['here']:.2f}x; outputs differ by at most {diff['dtheta']:.2g} rad, "
+          f"{diff['dv']:.2g} m/s, {diff['q_ns']:.2g} in the attitude, labels {'equal' if same_labels else 'DIFFER'}; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

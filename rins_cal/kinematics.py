@@ -46,7 +46,8 @@ the block's integrals and attitudes are fixed linear maps of the node values (th
 the Lagrange basis over each sample, its values at each sample end), taken in mirror pairs
 (sample r and S-1-r: the node values folded into even and odd parts about the block's centre,
 :func:`_fold`, half the multiplications; four BLAS products of the same shapes every block),
-the samples of a block written in one run; the samples a segment or phase boundary cuts and those of a ramped turn
+the samples of a block written in one run; the samples a segment or phase boundary cuts and
+those of a ramped turn
 are the direct kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
 and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
 an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
@@ -1123,8 +1124,9 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     (:func:`_fold`), a pair is ``P +- Q``, ``P = U @ even``, ``Q = D @ odd`` (``u_int``,
     ``d_int``, ``u_end``, ``d_end``: the rows of the first of each pair, transposed; half the
     multiplications of the plain products), four BLAS products of the same shapes every
-    block (``even^T @ U^T``: the long side the rows, the faster shape for BLAS). The samples a segment or phase boundary cuts and those of a ramped turn are left
-    to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors`` and ``steps`` are its block
+    block (``even^T @ U^T``: the long side the rows, the faster shape for BLAS). The
+    samples a segment or phase boundary cuts and those of a ramped turn are left to
+    :func:`quadrature_kernel` (``direct[j]`` True; ``anchors`` and ``steps`` are its block
     phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and the degree are
     chosen so that the interpolant is exact to below round-off (:func:`chebyshev_plan`).
     Each sample depends only on its block: the result does not depend on chunks or threads.
