@@ -42,9 +42,12 @@ chunks) the exact physics above is evaluated at N Chebyshev points of the second
 (:func:`_cheb_block`, the channels by the block phasors below), and a sample's integrals and
 end attitude come from the degree N-1 interpolant. Inside a stop or a constant-rate turn the
 whole integrand in s (the gimbal applied at the N points, :func:`_to_s_frame`) is interpolated:
-the block's integrals and attitudes are two fixed matrix products (the integrals of the
-Lagrange basis over each sample, its values at each sample end: two BLAS products of the same
-shape every block); the samples a segment or phase boundary cuts and those of a ramped turn
+the block's integrals and attitudes are fixed linear maps of the node values (the integrals of
+the Lagrange basis over each sample, its values at each sample end), taken in mirror pairs
+(sample r and S-1-r: the node values folded into even and odd parts about the block's centre,
+:func:`_fold`, half the multiplications; four BLAS products of the same shapes every block),
+the samples of a block written in one run; the samples a segment or phase boundary cuts and
+those of a ramped turn
 are the direct kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
 and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
 an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
@@ -76,6 +79,7 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -477,14 +481,26 @@ def _rot_into(axes, seg, ang, mat_bs0, out):
         out[2, j] = r20 * a0 + r21 * a1 + r22 * a2
 
 
+#: samples whose white-noise draws :func:`errors_kernel` makes at a time
+NOISE_BATCH = 512
+
+
 @numba.njit(cache=True, nogil=True)
-def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, rng_g, sg, rng_a, sa,
-                  dth_out, dv_out):
-    """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
-    over the interval) and the white noise (three draws a sample of each generator, in axis
-    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order. The
-    matrices and the lag's state are held in scalars through the loop (the arrays written
-    could alias them for the compiler)."""
+def _draw_normals(rng, sigma, out, n):
+    """``out[:n]`` = sigma times the generator's next n standard normals, in order (0 if sigma is 0: none drawn)."""
+    if sigma > 0.0:
+        for i in range(n):
+            out[i] = rng.standard_normal() * sigma
+    else:
+        for i in range(n):
+            out[i] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na, dth_out, dv_out):
+    """The deterministic errors and the thermal lag of samples j0 .. j1-1 plus the white noise
+    ``ng``, ``na`` (three a sample, in axis order). No calls in the loop: the matrices and the
+    lag's state stay in registers (a call, such as a draw, would spill them every sample)."""
     g00 = gm[0, 0]; g01 = gm[0, 1]; g02 = gm[0, 2]
     g10 = gm[1, 0]; g11 = gm[1, 1]; g12 = gm[1, 2]
     g20 = gm[2, 0]; g21 = gm[2, 1]; g22 = gm[2, 2]
@@ -502,7 +518,7 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
     ts0 = tau_state[0]; ts1 = tau_state[1]; ts2 = tau_state[2]
     lag = tau_c > 0.0
     omd = 1.0 - decay
-    for j in range(m):
+    for j in range(j0, j1):
         u0 = integ[j, 3, 0]
         u1 = integ[j, 3, 1]
         u2 = integ[j, 3, 2]
@@ -523,18 +539,38 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
         w0 = integ[j, 0, 0]; w1 = integ[j, 0, 1]; w2 = integ[j, 0, 2]
         f0 = integ[j, 1, 0]; f1 = integ[j, 1, 1]; f2 = integ[j, 1, 2]
         b0 = integ[j, 2, 0]; b1 = integ[j, 2, 1]; b2 = integ[j, 2, 2]
+        o = 3 * (j - j0)
         dth_out[j, 0] = (g00 * w0 + g01 * w1 + g02 * w2 + bg0 + s00 * b0 + s01 * b1 + s02 * b2
-                         + h00 * t0 + h01 * t1 + h02 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-        dv_out[j, 0] = (a00 * f0 + a01 * f1 + a02 * f2 + ba0 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + h00 * t0 + h01 * t1 + h02 * t2 + ng[o])
+        dv_out[j, 0] = a00 * f0 + a01 * f1 + a02 * f2 + ba0 + na[o]
         dth_out[j, 1] = (g10 * w0 + g11 * w1 + g12 * w2 + bg1 + s10 * b0 + s11 * b1 + s12 * b2
-                         + h10 * t0 + h11 * t1 + h12 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-        dv_out[j, 1] = (a10 * f0 + a11 * f1 + a12 * f2 + ba1 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + h10 * t0 + h11 * t1 + h12 * t2 + ng[o + 1])
+        dv_out[j, 1] = a10 * f0 + a11 * f1 + a12 * f2 + ba1 + na[o + 1]
         dth_out[j, 2] = (g20 * w0 + g21 * w1 + g22 * w2 + bg2 + s20 * b0 + s21 * b1 + s22 * b2
-                         + h20 * t0 + h21 * t1 + h22 * t2 + (rng_g.standard_normal() * sg if sg > 0.0 else 0.0))
-        dv_out[j, 2] = (a20 * f0 + a21 * f1 + a22 * f2 + ba2 + (rng_a.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + h20 * t0 + h21 * t1 + h22 * t2 + ng[o + 2])
+        dv_out[j, 2] = a20 * f0 + a21 * f1 + a22 * f2 + ba2 + na[o + 2]
     tau_state[0] = ts0
     tau_state[1] = ts1
     tau_state[2] = ts2
+
+
+@numba.njit(cache=True, nogil=True)
+def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, rng_g, sg, rng_a, sa,
+                  dth_out, dv_out):
+    """The deterministic errors, the thermal lag (exact for a constant mean gravity direction
+    over the interval) and the white noise (three draws a sample of each generator, in axis
+    order: numpy's ``standard_normal((m, 3))``) on the ideal integrals, in sample order. The
+    draws are made :data:`NOISE_BATCH` samples at a time (each generator's own sequence, so
+    the same numbers as drawing them sample by sample), the arithmetic by
+    :func:`_errors_batch`."""
+    ng = np.empty(3 * NOISE_BATCH)
+    na = np.empty(3 * NOISE_BATCH)
+    for j0 in range(0, m, NOISE_BATCH):
+        j1 = min(m, j0 + NOISE_BATCH)
+        _draw_normals(rng_g, sg, ng, 3 * (j1 - j0))
+        _draw_normals(rng_a, sa, na, 3 * (j1 - j0))
+        _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na,
+                      dth_out, dv_out)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -1045,10 +1081,36 @@ def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coi
 
 
 @numba.njit(cache=True, nogil=True)
+def _fold(Xs, XEI, XOI, XEQ, XOQ):
+    """The node values ``Xs`` (N, 16) folded about the block's centre (the Chebyshev points are
+    symmetric: node N-1-k is node k reflected): the even parts ``(x_k + x_{N-1-k}) / 2`` (and the
+    middle node of an odd N) and the odd parts ``(x_k - x_{N-1-k}) / 2``, transposed (a column a
+    node), the integrand's 12 columns and the quaternion's 4 apart."""
+    nn = Xs.shape[0]
+    h = nn // 2
+    for k in range(h):
+        for c in range(12):
+            a = Xs[k, c]
+            b = Xs[nn - 1 - k, c]
+            XEI[c, k] = 0.5 * (a + b)
+            XOI[c, k] = 0.5 * (a - b)
+        for c in range(4):
+            a = Xs[k, 12 + c]
+            b = Xs[nn - 1 - k, 12 + c]
+            XEQ[c, k] = 0.5 * (a + b)
+            XOQ[c, k] = 0.5 * (a - b)
+    if nn % 2 == 1:
+        for c in range(12):
+            XEI[c, h] = Xs[h, c]
+        for c in range(4):
+            XEQ[c, h] = Xs[h, 12 + c]
+
+
+@numba.njit(cache=True, nogil=True)
 def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
                 ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
-                cheb_tau, w_int, w_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0,
-                field_n, integ_out, q_out, lab_out, turn_out, direct):
+                cheb_tau, u_int, d_int, u_end, d_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0,
+                cos0, h0, m0, n0c0, field_n, integ_out, q_out, lab_out, turn_out, direct):
     """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
     (2) from a block Chebyshev interpolant of the integrand in s and the attitude.
 
@@ -1056,26 +1118,38 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     the exact physics is evaluated at its N Chebyshev points (:func:`_cheb_block`), the gimbal
     of a stop or constant-rate turn applied there (:func:`_to_s_frame`, ``X`` (N, 16)); a
     whole sample inside that segment takes the integral of the interpolant over the sample
-    (``w_int[r] @ X``) and its attitude at the sample end (``w_end[r] @ X``, normalised), the
-    block's rows by two BLAS products. The samples a segment or phase boundary cuts and those
-    of a ramped turn are left to :func:`quadrature_kernel` (``direct[j]`` True; ``anchors``
-    and ``steps`` are its block phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and
-    the degree are chosen so that the interpolant is exact to below round-off
-    (:func:`chebyshev_plan`). Each sample depends only on its block: the result does not
-    depend on chunks or threads."""
+    and its attitude at the sample end (normalised). Both are linear maps of the node values
+    whose rows come in mirror pairs (sample r and sample S-1-r, the end points p dt and
+    (S - p) dt): with the node values folded into even and odd parts about the block's centre
+    (:func:`_fold`), a pair is ``P +- Q``, ``P = U @ even``, ``Q = D @ odd`` (``u_int``,
+    ``d_int``, ``u_end``, ``d_end``: the rows of the first of each pair, transposed; half the
+    multiplications of the plain products), four BLAS products of the same shapes every
+    block (``even^T @ U^T``: the long side the rows, the faster shape for BLAS). The
+    samples a segment or phase boundary cuts and those of a ramped turn are left to
+    :func:`quadrature_kernel` (``direct[j]`` True; ``anchors`` and ``steps`` are its block
+    phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and the degree are
+    chosen so that the interpolant is exact to below round-off (:func:`chebyshev_plan`).
+    Each sample depends only on its block: the result does not depend on chunks or threads.
+    The samples of a block and segment are written in one run (no division a sample)."""
     nseg = t0s.shape[0]
     nc = camp.shape[0]
     nn = cheb_tau.shape[0]
+    h = nn // 2
+    ne = nn - h
     seg = np.searchsorted(t0s, k0 * dt, side="right") - 1
     if seg < 0:
         seg = 0
     P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
     X = np.zeros((nn, 16))
     Xs = np.zeros((nn, 16))
-    XI = np.zeros((nn, 12))
-    XQ = np.zeros((nn, 4))
-    YI = np.zeros((S, 12))
-    YQ = np.zeros((S, 4))
+    XEI = np.zeros((12, ne))
+    XOI = np.zeros((12, d_int.shape[0]))
+    XEQ = np.zeros((4, ne))
+    XOQ = np.zeros((4, d_int.shape[0]))
+    PI = np.zeros((12, u_int.shape[1]))
+    QI = np.zeros((12, u_int.shape[1]))
+    PE = np.zeros((4, u_end.shape[1]))
+    QE = np.zeros((4, u_end.shape[1]))
     centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     cur = -1
     sseg = -1
@@ -1089,7 +1163,6 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
             direct[j] = True
             j += 1
             continue
-        direct[j] = False
         blk = k // S
         if blk != cur:
             cur = blk
@@ -1107,29 +1180,57 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
                     Xs[kk, c] = X[kk, c]
             _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
                         ph_c, prof_idx, prof_dur, prof_angle, Xs)
-            for kk in range(nn):
-                for c in range(12):
-                    XI[kk, c] = Xs[kk, c]
-                for c in range(4):
-                    XQ[kk, c] = Xs[kk, 12 + c]
-            YI = np.dot(w_int, XI)
-            YQ = np.dot(w_end, XQ)
-        r = k - blk * S
-        for v in range(4):
-            integ_out[j, v, 0] = YI[r, 3 * v]
-            integ_out[j, v, 1] = YI[r, 3 * v + 1]
-            integ_out[j, v, 2] = YI[r, 3 * v + 2]
-        w0 = YQ[r, 0]; w1 = YQ[r, 1]; w2 = YQ[r, 2]; w3 = YQ[r, 3]
-        f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
-        if w0 < 0.0:
-            f = -f
-        q_out[j, 0] = w0 * f
-        q_out[j, 1] = w1 * f
-        q_out[j, 2] = w2 * f
-        q_out[j, 3] = w3 * f
-        lab_out[j] = seg_labels[seg]
-        turn_out[j] = seg_turn[seg]
-        j += 1
+            _fold(Xs, XEI, XOI, XEQ, XOQ)
+            np.dot(XEI, u_int, PI)
+            np.dot(XEQ, u_end, PE)
+            if h > 0:
+                np.dot(XOI, d_int, QI)
+                np.dot(XOQ, d_end, QE)
+        # the run of samples of this block and segment: whole samples inside it, in this chunk
+        r0 = k - blk * S
+        r1 = min(S, r0 + m - j)
+        s_end = t0s[seg] + durs[seg]
+        t_next = t0s[seg + 1] if seg + 1 < nseg else 1e300
+        lab_s = seg_labels[seg]
+        turn_s = seg_turn[seg]
+        last = seg + 1 >= nseg
+        r = r0
+        while r < r1:
+            kk = blk * S + r
+            if r > r0 and not (kk * dt < t_next and (last or (kk + 1) * dt <= s_end)):
+                break
+            i = r
+            sg = 1.0
+            if 2 * r > S - 1:
+                i = S - 1 - r
+                sg = -1.0
+            jj = j + r - r0
+            for v in range(4):
+                integ_out[jj, v, 0] = PI[3 * v, i] + sg * QI[3 * v, i]
+                integ_out[jj, v, 1] = PI[3 * v + 1, i] + sg * QI[3 * v + 1, i]
+                integ_out[jj, v, 2] = PI[3 * v + 2, i] + sg * QI[3 * v + 2, i]
+            p = r + 1
+            ie = p
+            se = 1.0
+            if 2 * p > S:
+                ie = S - p
+                se = -1.0
+            w0 = PE[0, ie] + se * QE[0, ie]
+            w1 = PE[1, ie] + se * QE[1, ie]
+            w2 = PE[2, ie] + se * QE[2, ie]
+            w3 = PE[3, ie] + se * QE[3, ie]
+            f = 1.0 / math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
+            if w0 < 0.0:
+                f = -f
+            q_out[jj, 0] = w0 * f
+            q_out[jj, 1] = w1 * f
+            q_out[jj, 2] = w2 * f
+            q_out[jj, 3] = w3 * f
+            lab_out[jj] = lab_s
+            turn_out[jj] = turn_s
+            direct[jj] = False
+            r += 1
+        j += r - r0
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -1262,6 +1363,22 @@ def _lagrange_rows(tau, nodes, bary):
     return np.ascontiguousarray(rows)
 
 
+def _folded(w):
+    """Rows ``w`` (R, N) of a linear map of node values as ``(U, D)`` for the even and odd parts
+    of the values about the block's centre (:func:`_fold`): ``U[:, k] = w_k + w_{N-1-k}``
+    (k < N/2, and the middle node's ``w`` for an odd N), ``D[:, k] = w_k - w_{N-1-k}``; the row
+    itself is ``U @ even + D @ odd``, its mirror row (weights reversed) ``U @ even - D @ odd``."""
+    n = w.shape[1]
+    h = n // 2
+    u = w[:, :h] + w[:, ::-1][:, :h]
+    if n % 2:
+        u = np.concatenate([u, w[:, h:h + 1]], axis=1)
+    d = w[:, :h] - w[:, ::-1][:, :h]
+    if h == 0:
+        d = np.zeros((w.shape[0], 1))
+    return np.ascontiguousarray(u), np.ascontiguousarray(d)
+
+
 @functools.lru_cache(maxsize=None)
 def _legendre_rule(n):
     """Gauss-Legendre nodes and weights of n points (numpy's, once a process)."""
@@ -1290,8 +1407,45 @@ class _ChebTables:
         lg = _lagrange_rows(tg.ravel(), self.tau, bary).reshape(S, len(xg), N)
         self.w_int = np.ascontiguousarray(np.einsum("g,rgk->rk", 0.5 * dt * wg, lg))
         self.w_end = _lagrange_rows((r + 1.0) * dt, self.tau, bary)
+        # the mirror-pair form (cheb_kernel): sample r and S-1-r, end points p dt and (S-p) dt
+        # (p = 0 .. S: the rows of p <= S/2), rows of the first of each pair folded over the nodes
+        # (transposed: a row a node, for the products node values^T @ weights^T)
+        self.u_int, self.d_int = (np.ascontiguousarray(x.T) for x in _folded(self.w_int[:(S + 1) // 2]))
+        self.u_end, self.d_end = (np.ascontiguousarray(x.T) for x in
+                                  _folded(_lagrange_rows(np.arange(S // 2 + 1) * dt, self.tau, bary)))
         ph = np.multiply.outer(self.tau, omega)
         self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
+
+
+#: the plans and tables of the runs so far: a Monte Carlo or a benchmark simulates the same
+#: motion many times, and these depend on the motion's spectrum and the sample rate only
+_PLANS: dict = {}
+_TABLES: dict = {}
+
+
+def _key(*xs):
+    return tuple(x.tobytes() + str(x.dtype).encode() if isinstance(x, np.ndarray) else float(x) for x in xs)
+
+
+def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples):
+    """:func:`chebyshev_plan`, once for each spectrum, rate and segment length (a few kept)."""
+    key = _key(np.asarray(amp, float), np.asarray(omega, float), np.asarray(start, np.int64),
+               np.asarray(drift, float), dt, rate, seg_samples)
+    if key not in _PLANS:
+        if len(_PLANS) > 32:
+            _PLANS.clear()
+        _PLANS[key] = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+    return _PLANS[key]
+
+
+def _cached_tables(S, N, dt, omega):
+    """:class:`_ChebTables`, once for each block, degree, sample interval and spectrum (read only)."""
+    key = _key(S, N, dt, np.asarray(omega, float))
+    if key not in _TABLES:
+        if len(_TABLES) > 8:
+            _TABLES.clear()
+        _TABLES[key] = _ChebTables(S, N, dt, omega)
+    return _TABLES[key]
 
 
 class _Phasors:
@@ -1384,6 +1538,8 @@ class QuadraturePath:
         self.turns = timeline.turn.astype(np.int16)
         self.lever = np.ascontiguousarray(lever, dtype=float)
         self.gpool = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
+        #: the second thread's share of a started chunk (:meth:`start`), balanced as chunks go
+        self.share = 0.75
         self.vec0 = np.ascontiguousarray(np.asarray(vecs_b, dtype=float)[None])
         # a scheme visits few attitudes: convert each distinct one (bit pattern) once
         _, first, inv = np.unique(self.mat_bs0.reshape(-1, 9).view(np.dtype((np.void, 72))).ravel(),
@@ -1415,9 +1571,9 @@ class QuadraturePath:
             const = (self.kinds != 0) & (tabs[0] < 0)
             rate = float(np.max(np.abs(timeline.rate[const]))) if np.any(const) else 0.0
             seg_samples = float(np.mean(timeline.duration)) / dt if len(timeline) else np.inf
-            self.plan = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+            self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples)
             if self.plan is not None:
-                self.cheb = _ChebTables(self.plan[0], self.plan[1], dt, omega)
+                self.cheb = _cached_tables(self.plan[0], self.plan[1], dt, omega)
         if not self.fused:
             prof_idx, ph_start, ph_n, ph_t = tabs[:4]
             bnd = [timeline.t0]
@@ -1448,7 +1604,7 @@ class QuadraturePath:
             amp, omega, start, drift, mean, hm = self.ch_args
             timeline = (tl.t0, tl.duration, self.kinds, tl.rate, self.axes, self.mat_bs0, self.q_bs0, self.coil,
                         ph_start, ph_n, ph_t, ph_c, prof_idx, prof_dur, prof_angle, self.labels, self.turns)
-            tables = (self.phasors.steps, cb.off, cb.tau, cb.w_int, cb.w_end, amp, omega, start, drift, mean, hm,
+            tables = (self.phasors.steps, cb.off, cb.tau, cb.u_int, cb.d_int, cb.u_end, cb.d_end, amp, omega, start, drift, mean, hm,
                       self.lever)
             # the field; the direct kernel's steps, offsets, static vectors and attitude, rule
             rest = (self.geo[6], self.phasors.steps, self.phasors.offsets, self.vec0, self.q_nb0, GL_X, GL_W)
@@ -1456,24 +1612,59 @@ class QuadraturePath:
                           for _ in range(2)]
         return self._tabs
 
-    def start(self, k0, m, integ, q, lab, turn, share=0.5):
+    def start(self, k0, m, integ, q, lab, turn, share=None):
         """:meth:`ideal` in two steps: the first ``share`` of the samples (at a block boundary)
         starts on the second thread now; the returned ``finish()`` computes the rest on the
         calling thread and waits for both. Between the two the caller may do other work (the
         previous chunk's sensor errors): the ideal increments then overlap it. The same data
         as :meth:`ideal` for any ``share``. Without a second thread, or off the block Chebyshev
-        path, ``finish()`` does all of it."""
+        path, ``finish()`` does all of it.
+
+        ``share`` None: balanced from the previous calls (:attr:`share`): the threads' end
+        times measured, the split moved by half the samples that would have made them end
+        together (the caller's work between the two steps included). Only the split moves:
+        the data are the same."""
         if self.plan is None or self.gpool is None:
             return lambda: self.ideal(k0, m, integ, q, lab, turn)
-        calls = self._cheb_calls(k0, m, integ, q, lab, turn, share)
-        futs = [self.gpool.submit(fn, *a) for fn, *a in calls[:-1]]
+        auto = share is None
+        calls = self._cheb_calls(k0, m, integ, q, lab, turn, self.share if auto else share)
+        if len(calls) < 2:
+            return lambda: calls[0][0](*calls[0][1:])
+        side_t = [0.0, 0.0]
+
+        def side(fn, *a):
+            t = time.perf_counter()
+            fn(*a)
+            side_t[0], side_t[1] = t, time.perf_counter()
+
+        fut = self.gpool.submit(side, *calls[0])
 
         def finish():
             fn, *a = calls[-1]
+            t = time.perf_counter()
             fn(*a)
-            for f in futs:
-                f.result()
+            t_main = time.perf_counter()
+            fut.result()
+            if auto:
+                n_side, n_main = calls[0][3], calls[-1][3]
+                rate = (side_t[1] - side_t[0]) / n_side + (t_main - t) / n_main
+                if rate > 0.0:
+                    # > 0: the second thread sat idle that long; move samples to it
+                    x = (t_main - side_t[1]) / rate
+                    self.share = min(0.97, max(0.5, self.share + 0.5 * x / m))
         return finish
+
+    @staticmethod
+    def chunks(n, chunk):
+        """``(k0, m)`` of the chunks of n samples for a caller that overlaps a chunk's other work
+        with the next chunk's :meth:`start`: chunks of ``chunk`` samples, the rest split so that
+        the last (whose other work overlaps nothing) is at most an eighth of a chunk."""
+        out = [(k0, min(chunk, n - k0)) for k0 in range(0, n, chunk)]
+        k0, m = out[-1]
+        tail = max(1, chunk // 8)
+        if len(out) > 1 and m > tail:
+            out[-1:] = [(k0, m - tail), (k0 + m - tail, tail)]
+        return out
 
     def _cheb_calls(self, k0, m, integ, q, lab, turn, share):
         """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at a block
