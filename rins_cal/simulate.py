@@ -71,16 +71,27 @@ STREAMS = {
 LANE_STEP = 1 << 14
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _interval(seg, k, dt, t0s, durs):
-    """Sample k's interval [ta, tb], the segment ta lies in (searched on from segment ``seg``)
-    and whether the interval ends in it too."""
+@numba.njit(cache=True, nogil=True)
+def _bounds(seg, t0s, durs):
+    """(start of the segment after ``seg``, end of ``seg``), both inf for the last segment: a
+    lane's sample k lies in ``seg`` while k dt is below the first and ends in it while
+    (k + 1) dt is not above the second."""
+    if seg + 1 < t0s.shape[0]:
+        return t0s[seg + 1], t0s[seg] + durs[seg]
+    return math.inf, math.inf
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance(seg, ta, t0s, durs):
+    """The segment a time ``ta`` lies in (searched on from segment ``seg``) and its
+    :func:`_bounds`. The lanes call it only when ``ta`` has reached the next segment: a call
+    that takes arrays costs two reference-count operations per array (atomic, and on arrays
+    both lanes read, shared between the cores), so the per-sample path takes none."""
     nseg = t0s.shape[0]
-    ta = k * dt
-    tb = (k + 1) * dt
     while seg + 1 < nseg and t0s[seg + 1] <= ta:
         seg += 1
-    return ta, tb, seg, seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]
+    t_next, t_end = _bounds(seg, t0s, durs)
+    return seg, t_next, t_end
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -148,17 +159,20 @@ def _turn_linear(coef, gim, tt, dt, gm, bg, sm_b, am, ba, q_seg, q_nb, axes):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _turn_phase(k, seg, rate, dt, tt, st, ist):
+def _turn_phase(k, seg, rate, dt, c1, s1, c2, s2, big_k, eps, pcm, psm, pce, pse, pk, pseg):
     """(cos, sin) of the turn angle at the middle of sample k, which lies wholly inside turning
     segment ``seg``, and of half the angle at its end: seeded from libm at the segment's first
     such sample and at every TURN_RESEED-th sample of the run, else advanced from sample k - 1
-    by the angle-addition recurrence, kept on the unit circle (state ``st`` = the last four numbers, ``ist`` = (their
-    sample, segment)). The numbers depend only on k, never on the steps or the threads."""
-    if ist[0] == k - 1 and ist[1] == seg and k % TURN_RESEED != 0:
-        cm = st[0] * tt[seg, 1] - st[1] * tt[seg, 2]
-        sm = st[1] * tt[seg, 1] + st[0] * tt[seg, 2]
-        ce = st[2] * tt[seg, 3] - st[3] * tt[seg, 4]
-        se = st[3] * tt[seg, 3] + st[2] * tt[seg, 4]
+    by the angle-addition recurrence, kept on the unit circle. ``c1`` .. ``eps``: the segment's
+    row ``tt[seg, 1:7]`` of :func:`_turn_tables`; (``pcm``, ``psm``, ``pce``, ``pse``) the
+    numbers returned for sample ``pk`` of segment ``pseg`` (the lane's carried state). The
+    numbers depend only on k, never on the steps or the threads. Numbers only, no arrays (an
+    array argument costs reference counting every sample)."""
+    if pk == k - 1 and pseg == seg and k % TURN_RESEED != 0:
+        cm = pcm * c1 - psm * s1
+        sm = psm * c1 + pcm * s1
+        ce = pce * c2 - pse * s2
+        se = pse * c2 + pce * s2
         # back onto the unit circle (first order: the pairs drift by ulps a step)
         f = 1.5 - 0.5 * (cm * cm + sm * sm)
         cm *= f
@@ -167,19 +181,13 @@ def _turn_phase(k, seg, rate, dt, tt, st, ist):
         ce *= f
         se *= f
     else:
-        kr = k - tt[seg, 5]
-        mid = rate * ((kr + 0.5) * dt + tt[seg, 6])
-        half = 0.5 * rate * ((kr + 1.0) * dt + tt[seg, 6])
+        kr = k - big_k
+        mid = rate * ((kr + 0.5) * dt + eps)
+        half = 0.5 * rate * ((kr + 1.0) * dt + eps)
         cm = math.cos(mid)
         sm = math.sin(mid)
         ce = math.cos(half)
         se = math.sin(half)
-    st[0] = cm
-    st[1] = sm
-    st[2] = ce
-    st[3] = se
-    ist[0] = k
-    ist[1] = seg
     return cm, sm, ce, se
 
 
@@ -251,6 +259,8 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     ``iphase`` carried) and the segment's linear forms ``lin`` (:func:`_turn_linear`); a
     sample across a segment boundary is integrated piece by piece (:func:`_span_integrals`)."""
     seg = seg_state[0]
+    t_next, t_end = _bounds(seg, t0s, durs)
+    pcm, psm, pce, pse, pk, pseg = phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1]
     integ = np.zeros((4, 3))
     tmp = np.zeros(3)
     pre_th = np.zeros(3)
@@ -265,7 +275,11 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     for j in range(m):
         k = k0 + j
         seg_before = seg
-        ta, tb, seg, whole = _interval(seg, k, dt, t0s, durs)
+        ta = k * dt
+        tb = (k + 1) * dt
+        if ta >= t_next:
+            seg, t_next, t_end = _advance(seg, ta, t0s, durs)
+        whole = tb <= t_end
         stop = rates[seg] == 0.0 and whole
         inside = rates[seg] != 0.0 and whole
         if stop:
@@ -313,7 +327,9 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             # wholly inside a turn: every term is linear in (cos, sin) of the turn angle at the
             # middle of the interval (Int cos dt = cos(mid) 2 sin(r dt / 2) / r), the attitude in
             # those of the half angle at its end; the segment's vectors lin[seg] (_turn_linear)
-            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
+            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt[seg, 1], tt[seg, 2], tt[seg, 3], tt[seg, 4],
+                                         tt[seg, 5], tt[seg, 6], pcm, psm, pce, pse, pk, pseg)
+            pcm, psm, pce, pse, pk, pseg = cm, sm, ce, se, k, seg
             if tau_c > 0.0:
                 u = lin[seg, 9] + cm * lin[seg, 12] + sm * lin[seg, 15]
                 tmp[0] = u * dt + (g0 - u) * (1.0 - decay) * tau_c
@@ -335,6 +351,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 qv[c] = ce * lin[seg, 18 + c] + se * lin[seg, 22 + c]
         else:
             seg, gim0, gim1, gim2 = _span_integrals(seg_before, k, dt, t0s, durs, rates, coef, gim, tt, integ)
+            t_next, t_end = _bounds(seg, t0s, durs)
             if rates[seg] != 0.0:
                 half = 0.5 * rates[seg] * ((k + 1 - tt[seg, 5]) * dt + tt[seg, 6])
                 ch = math.cos(half)
@@ -389,6 +406,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
         for c in range(4):
             q_out[j, c] = qv[c]
     seg_state[0] = seg
+    phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
     tau_state[0], tau_state[1], tau_state[2] = g0, g1, g2
 
 
@@ -399,6 +417,8 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
     (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
     ``sa``; and each interval's stop label and turn number."""
     seg = seg_state[0]
+    t_next, t_end = _bounds(seg, t0s, durs)
+    pcm, psm, pce, pse, pk, pseg = phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1]
     pre_dv = np.zeros(3)
     xv = np.zeros(3)
     integ = np.zeros((4, 3))
@@ -406,7 +426,11 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
     for j in range(m):
         k = k0 + j
         seg_before = seg
-        ta, tb, seg, whole = _interval(seg, k, dt, t0s, durs)
+        ta = k * dt
+        tb = (k + 1) * dt
+        if ta >= t_next:
+            seg, t_next, t_end = _advance(seg, ta, t0s, durs)
+        whole = tb <= t_end
         seg_start = seg          # the segment the interval starts in
         if rates[seg] == 0.0 and whole:
             if cached != seg:
@@ -424,7 +448,9 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
         elif rates[seg] != 0.0 and whole:
             # wholly inside a turn: the gyro lane's recurrence, the same numbers; the segment's
             # vectors lin[seg] (_turn_linear)
-            cm, sm, _, _ = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
+            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt[seg, 1], tt[seg, 2], tt[seg, 3], tt[seg, 4],
+                                         tt[seg, 5], tt[seg, 6], pcm, psm, pce, pse, pk, pseg)
+            pcm, psm, pce, pse, pk, pseg = cm, sm, ce, se, k, seg
             for c in range(3):
                 xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
                          + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
@@ -432,6 +458,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
             trn = seg_turn[seg]
         else:
             seg, _, _, _ = _span_integrals(seg_before, k, dt, t0s, durs, rates, coef, gim, tt, integ)
+            t_next, t_end = _bounds(seg, t0s, durs)
             i0 = integ[1, 0]
             i1 = integ[1, 1]
             i2 = integ[1, 2]
@@ -446,6 +473,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
         lab_out[j] = lab
         turn_out[j] = trn
     seg_state[0] = seg
+    phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
 
 
 def _close_gaps(arrays, o0: int, k0: int, m: int, drops: np.ndarray) -> None:
