@@ -170,13 +170,28 @@ class ProcessState:
         return {"gm": self.gm.tolist(), "rrw": self.rrw.tolist(), "remainder": self.remainder.tolist()}
 
 
+#: the relative margin of :func:`_count`'s fast path: an accumulator farther than this from a
+#: multiple of the quantum (relative to itself) has the same whole number of quanta from
+#: ``acc * (1 / q)`` as from ``acc / q`` (both are within 2^-52 of acc / q; 1e-15 = 4.5 2^-52)
+COUNT_MARGIN = 1e-15
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
-def _count(acc, q):
+def _count(acc, q, iq):
     """(whole quanta in ``acc``, remainder in [0, q)), the remainder kept in range against
     round-off in acc / q. An accumulator already inside (0, q) (an axis at rest against a
-    quantum larger than its increments) holds no quantum: the division's answer, without it."""
+    quantum larger than its increments) holds no quantum: the division's answer, without it.
+    ``iq`` = 1 / q: the count comes from a multiplication (4 cycles on the remainder's carried
+    chain, not the division's 14) unless the remainder it leaves lies within
+    :data:`COUNT_MARGIN` of 0 or q, where the two could differ and the division decides: the
+    numbers of ``floor(acc / q)``, bit for bit."""
     if 0.0 < acc < q:
         return 0.0, acc
+    count = math.floor(acc * iq)
+    r = acc - count * q
+    tol = COUNT_MARGIN * abs(acc)
+    if tol < r < q - tol:
+        return count, r
     count = math.floor(acc / q)
     r = acc - count * q
     if r < 0.0:
@@ -193,9 +208,10 @@ def quantise(x, q, remainder):
     """Pulse counting in place: ``x`` ``(m, 3)`` true increments become whole multiples of
     ``q``; ``remainder`` ``(3,)`` (in [0, q)) is carried in and out."""
     m = x.shape[0]
+    iq = 1.0 / q
     for j in range(m):
         for c in range(3):
-            count, r = _count(remainder[c] + x[j, c], q)
+            count, r = _count(remainder[c] + x[j, c], q, iq)
             x[j, c] = count * q
             remainder[c] = r
 
@@ -206,10 +222,11 @@ def quantise_dithered(x, q, remainder, last, dither):
     ``dither`` ``(m, 3)`` the dither angles d_k in [0, q) (modulo one quantum), ``last``
     ``(3,)`` the previous sample's dither angle and ``remainder`` ``(3,)``, carried in and out."""
     m = x.shape[0]
+    iq = 1.0 / q
     for j in range(m):
         for c in range(3):
             dd = dither[j, c] - last[c]
-            count, r = _count(remainder[c] + x[j, c] + dd, q)
+            count, r = _count(remainder[c] + x[j, c] + dd, q, iq)
             x[j, c] = count * q - dd
             remainder[c] = r
             last[c] = dither[j, c]
@@ -234,12 +251,12 @@ def innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def finish_axis(x, z, u, act, ss, k0, k1, w, ph, h0, h1, xh0, xh1, q, dith, rem, last):
+def finish_axis(x, z, u, act, ss, k0, k1, w, ph, h0, h1, xh0, xh1, q, iq, dith, rem, last):
     """One axis of one sample: the deterministic increment ``x`` plus the innovations form's
     output (``act``; predicted state (xh0, xh1), gains from :func:`innovation_step`, ``ph``,
     ``h0``, ``h1`` = ``coef[2:5]``) or the white noise ``w z`` (``w`` = ``coef[0]``), ``z`` the
     axis's standard normal draw (0 when neither is on), then
-    the counter of quantum ``q`` (``q > 0``; ``dith``: the dithered counter, dither angle
+    the counter of quantum ``q`` (``q > 0``, ``iq`` = 1 / q; ``dith``: the dithered counter, dither angle
     ``q u``, ``u`` the axis's uniform draw), remainder ``rem`` and last dither angle ``last``
     carried. Returns (x, xh0, xh1, rem, last). The draws are the caller's, so each stream is
     drawn where its loop runs (a generator passed down costs more than the step)."""
@@ -254,11 +271,11 @@ def finish_axis(x, z, u, act, ss, k0, k1, w, ph, h0, h1, xh0, xh1, q, dith, rem,
         if dith:
             d = q * u
             dd = d - last
-            count, r = _count(rem + x + dd, q)
+            count, r = _count(rem + x + dd, q, iq)
             x = count * q - dd
             last = d
         else:
-            count, r = _count(rem + x, q)
+            count, r = _count(rem + x, q, iq)
             x = count * q
         rem = r
     return x, xh0, xh1, rem, last
@@ -290,6 +307,7 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
     r0, r1, r2, l0, l1, l2 = rem[0], rem[1], rem[2], last[0], last[1], last[2]
     k0 = k1 = ss = 0.0
     qq = q if quant else 0.0
+    iq = 1.0 / q if quant else 0.0
     w, ph, h0, h1, q0, q1, a0, a1, aq, rr = (coef[0], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7],
                                              coef[8], coef[9], coef[10])
     zb = np.zeros(3 * DRAW_BLOCK)
@@ -307,11 +325,11 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
                 p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
             i = 3 * jj
             x[j, 0], x00, x01, r0, l0 = finish_axis(x[j, 0], zb[i], ub[i], act, ss, k0, k1, w, ph, h0, h1, x00, x01,
-                                                    qq, dith, r0, l0)
+                                                    qq, iq, dith, r0, l0)
             x[j, 1], x10, x11, r1, l1 = finish_axis(x[j, 1], zb[i + 1], ub[i + 1], act, ss, k0, k1, w, ph, h0, h1,
-                                                    x10, x11, qq, dith, r1, l1)
+                                                    x10, x11, qq, iq, dith, r1, l1)
             x[j, 2], x20, x21, r2, l2 = finish_axis(x[j, 2], zb[i + 2], ub[i + 2], act, ss, k0, k1, w, ph, h0, h1,
-                                                    x20, x21, qq, dith, r2, l2)
+                                                    x20, x21, qq, iq, dith, r2, l2)
     cov[0], cov[1], cov[2] = p00, p01, p11
     xhat[0, 0], xhat[0, 1], xhat[1, 0], xhat[1, 1], xhat[2, 0], xhat[2, 1] = x00, x01, x10, x11, x20, x21
     rem[0], rem[1], rem[2], last[0], last[1], last[2] = r0, r1, r2, l0, l1, l2

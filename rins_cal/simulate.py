@@ -41,7 +41,7 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import ProcessState, TriadProcess, triad_kernel
+from .processes import DRAW_BLOCK, ProcessState, TriadProcess, draw_block, triad_kernel
 from .thermal_paper import PaperThermal
 from .config import InputError
 from .kinematics import QuadraturePath, errors_kernel
@@ -272,8 +272,14 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     cached = -1
     g0, g1, g2 = tau_state[0], tau_state[1], tau_state[2]
     ch = shh = 0.0
+    zb = np.zeros(3 * DRAW_BLOCK)
     for j in range(m):
         k = k0 + j
+        # the white noise drawn a block at a time in stream order (3 a sample): no generator
+        # call on the per-sample path (it would spill the carried numbers)
+        iz = 3 * (j % DRAW_BLOCK)
+        if sg > 0.0 and iz == 0:
+            draw_block(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
         seg_before = seg
         ta = k * dt
         tb = (k + 1) * dt
@@ -319,7 +325,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 for c in range(3):
                     tmp[c] = i3[c]
             for c in range(3):
-                ng = rng.standard_normal() * sg if sg > 0.0 else 0.0
+                ng = zb[iz + c] * sg if sg > 0.0 else 0.0
                 xv[c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
             for c in range(4):
                 qv[c] = q_stop[c]
@@ -346,7 +352,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             for c in range(3):
                 xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
                          + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                         + (rng.standard_normal() * sg if sg > 0.0 else 0.0))
+                         + (zb[iz + c] * sg if sg > 0.0 else 0.0))
             for c in range(4):
                 qv[c] = ce * lin[seg, 18 + c] + se * lin[seg, 22 + c]
         else:
@@ -378,7 +384,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 xv[c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
                          + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
                          + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                         + (rng.standard_normal() * sg if sg > 0.0 else 0.0))
+                         + (zb[iz + c] * sg if sg > 0.0 else 0.0))
             # attitude at the end of the interval: q_ns = q_nb * q(a, theta) * q_bs0
             qb0 = q_seg[seg, 0]
             qb1 = q_seg[seg, 1]
@@ -423,8 +429,12 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
     xv = np.zeros(3)
     integ = np.zeros((4, 3))
     cached = -1
+    zb = np.zeros(3 * DRAW_BLOCK)
     for j in range(m):
         k = k0 + j
+        iz = 3 * (j % DRAW_BLOCK)
+        if sa > 0.0 and iz == 0:
+            draw_block(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
         seg_before = seg
         ta = k * dt
         tb = (k + 1) * dt
@@ -441,7 +451,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
                 for c in range(3):
                     pre_dv[c] = am[c, 0] * f0 + am[c, 1] * f1 + am[c, 2] * f2 + ba[c] * dt
             for c in range(3):
-                na = rng.standard_normal() * sa if sa > 0.0 else 0.0
+                na = zb[iz + c] * sa if sa > 0.0 else 0.0
                 xv[c] = pre_dv[c] + na
             lab = seg_labels[seg]
             trn = seg_turn[seg]
@@ -453,7 +463,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
             pcm, psm, pce, pse, pk, pseg = cm, sm, ce, se, k, seg
             for c in range(3):
                 xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
-                         + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + (zb[iz + c] * sa if sa > 0.0 else 0.0))
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         else:
@@ -464,7 +474,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
             i2 = integ[1, 2]
             for c in range(3):
                 xv[c] = (am[c, 0] * i0 + am[c, 1] * i1 + am[c, 2] * i2
-                         + ba[c] * dt + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + ba[c] * dt + (zb[iz + c] * sa if sa > 0.0 else 0.0))
             # an interval that spans a segment boundary belongs to no stop
             lab = seg_labels[seg] if seg == seg_start else -1
             trn = seg_turn[seg]

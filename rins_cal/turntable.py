@@ -286,7 +286,8 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
             if resolution > 0.0:
                 # whole counts of 2 pi / N, wrapped to (-N/2, N/2]
                 cnt = math.floor(v / resolution + 0.5)
-                cnt -= counts * math.floor(cnt / counts)          # [0, N)
+                if cnt < 0.0 or cnt >= counts:                    # else floor(cnt / N) is 0
+                    cnt -= counts * math.floor(cnt / counts)      # [0, N)
                 if cnt > 0.5 * counts:
                     cnt -= counts
                 v = cnt * resolution

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rins_cal import units
-from rins_cal.processes import (TriadProcess, _gm_residual_factor, gauss_markov_coefficients, quantise,
+from rins_cal.processes import (TriadProcess, _count, _gm_residual_factor, gauss_markov_coefficients, quantise,
                                 quantise_dithered, rrw_coefficients)
 from rins_cal.scenario import load_scenario
 from rins_cal.scheme import NO_ROTATION
@@ -35,6 +35,45 @@ def _ideal(scenario, duration):
 
 
 # ------------------------------------------------------------------ exact discretisation
+
+def _count_by_division(acc, q):
+    """The counter's answer as the division gives it (the former _count), in plain Python."""
+    if 0.0 < acc < q:
+        return 0.0, acc
+    count = math.floor(acc / q)
+    r = acc - count * q
+    if r < 0.0:
+        count -= 1
+        r = acc - count * q
+    elif r >= q:
+        count += 1
+        r = acc - count * q
+    return float(count), r
+
+
+@pytest.mark.parametrize("q", [1e-5, 1.5 * units.ARCSEC, 0.1, 3.0])
+def test_count_by_the_inverse_is_the_divisions_count_bit_for_bit(q):
+    """_count takes the whole quanta from acc * (1/q) and falls back on the division within a
+    few ulps of a multiple of q: the same (count, remainder) as the division, bit for bit, also
+    for accumulators placed on, and a few ulps either side of, a multiple of q (where the two
+    products differ)."""
+    rng = np.random.default_rng(8)
+    mult = np.concatenate([rng.integers(1, 20000, 3000) * rng.choice([-1, 1], 3000),
+                           [0, 1, -1, 2, 9999, 2 ** 20]]).astype(float)
+    acc = [float(a) for a in mult * q]
+    for a in acc[:-6] + [q, -q, 9999 * q]:             # not about 0: the denormals' remainders are no one's
+        up = dn = a
+        for _ in range(4):
+            up, dn = np.nextafter(up, np.inf), np.nextafter(dn, -np.inf)
+            acc += [float(up), float(dn)]
+    acc += list(rng.uniform(-2e4 * q, 2e4 * q, 3000)) + [0.0, -0.0, 0.5 * q, q, -q]
+    iq = 1.0 / q
+    got = [_count(a, q, iq) for a in acc]
+    want = [_count_by_division(a, q) for a in acc]
+    bad = [(a, g, w) for a, g, w in zip(acc, got, want) if (g[0], g[1]) != w or math.copysign(1, g[1]) != math.copysign(1, w[1])]
+    assert not bad, bad[:5]
+    assert all(0.0 <= g[1] < q for g in got)
+
 
 @pytest.mark.parametrize("x", [1e-7, 1e-5, 1e-3, 0.05, 0.5, 3.0, 40.0])
 def test_gauss_markov_step_reproduces_the_exact_integral_variance(x):
