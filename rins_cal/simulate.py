@@ -20,7 +20,11 @@ steps so a long run shows progress. The closed form runs as two lanes that share
 (:func:`_gyro_lane`: ideal angle increments, attitude, the gyro's noise, processes
 (innovations form, :mod:`rins_cal.processes`) and quantiser; :func:`_accel_lane`: ideal
 velocity increments, labels, the accelerometer's, then the encoder; the time stamps go with
-the gyro lane, which has less to do), one per thread, side by side (:data:`LANE_STEP`); the
+the gyro lane, which has less to do), one per thread, side by side, each one compiled call
+(:func:`_gyro_run`, :func:`_accel_run`: block by block in cache, ideal part, triad, stamps or
+encoder, the lost samples left out as the rows are copied; in steps of :data:`PROGRESS_STEP`
+when progress is reported). The per-sample paths pass no array to a helper (each would cost
+atomic reference counting every sample, on arrays both lanes share); the
 quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
 thread finishes the step before. Every stream is drawn in order by one thread, so the data do
 not depend on the thread count or the chunk.
@@ -30,6 +34,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -66,9 +71,16 @@ STREAMS = {
     "dropped_samples": NOISE_STREAM + 10,
     "gyro_dither": NOISE_STREAM + 11, "accel_dither": NOISE_STREAM + 12,
 }
-#: the samples of one step of a lane of the closed-form path (the progress is reported step by
-#: step)
+#: the samples of one step of a lane of the closed-form path with the paper's thermal reading
+#: (its numpy term is added between the ideal part and the triad, step by step)
 LANE_STEP = 1 << 14
+#: the samples of one compiled call of a lane when progress is reported (without, a lane is one
+#: call for the whole run)
+PROGRESS_STEP = 1 << 17
+#: the share of the encoder channel's samples computed on the second thread (before the
+#: accelerometer lane), the rest on the main thread after the gyro lane: the two threads'
+#: loads balance (measured: gyro lane + triad + stamps about the accelerometer lane + triad)
+ENCODER_SHARE = 0.5
 
 
 @numba.njit(cache=True, nogil=True)
@@ -110,20 +122,51 @@ def _turn_terms(tau_lo, tau_hi, rate):
 TURN_RESEED = 16
 
 
+def _exact_offsets(big_k: np.ndarray, dt: float, t0: np.ndarray) -> np.ndarray:
+    """``big_k dt - t0`` exactly rounded, for whole numbers ``big_k`` (floats) nearest ``t0 / dt``
+    (arrays): the product's rounding error from Dekker's exact product (Veltkamp's split), the
+    difference ``fl(big_k dt) - t0`` exact by Sterbenz's lemma (the two within a factor 2), so one
+    rounding of the exact sum; where the lemma's condition fails, exact rationals decide. The
+    numbers of ``float(Fraction(K) * Fraction(dt) - Fraction(t0))``, some 100 times faster."""
+    big_k = np.asarray(big_k, dtype=float)
+    t0 = np.asarray(t0, dtype=float)
+    p = big_k * dt
+    split = 134217729.0                                  # 2^27 + 1
+    c = split * big_k
+    kh = c - (c - big_k)
+    kl = big_k - kh
+    c = split * dt
+    dh = c - (c - dt)
+    dl = dt - dh
+    err = ((kh * dh - p) + kh * dl + kl * dh) + kl * dl   # exactly big_k dt - p
+    e = (p - t0) + err
+    ok = (p == 0.0) | ((0.5 * t0 <= p) & (p <= 2.0 * t0))
+    if not ok.all():
+        from fractions import Fraction
+
+        for i in np.flatnonzero(~ok):
+            e[i] = float(Fraction(float(big_k[i])) * Fraction(dt) - Fraction(float(t0[i])))
+    return e
+
+
 def _turn_tables(timeline: Timeline, dt: float) -> np.ndarray:
     """Per segment, for the recurrence of :func:`_turn_phase`: (2 sin(r dt / 2) / r, cos(r dt),
     sin(r dt), cos(r dt / 2), sin(r dt / 2), K, e) with K the sample nearest the segment's
-    start and e = K dt - t0 exactly rounded (the first five 0 for a stop), so that a time
-    k dt - t0 in the segment is (k - K) dt + e, small numbers that lose no digits late in a run."""
-    from fractions import Fraction
-
+    start and e = K dt - t0 exactly rounded (:func:`_exact_offsets`; the first five 0 for a
+    stop), so that a time k dt - t0 in the segment is (k - K) dt + e, small numbers that lose no
+    digits late in a run."""
     tt = np.zeros((len(timeline), 7))
-    for i, (t0, r) in enumerate(zip(timeline.t0.tolist(), timeline.rate.tolist())):
-        big_k = round(t0 / dt)
-        tt[i, 5:] = big_k, float(Fraction(big_k) * Fraction(dt) - Fraction(t0))
+    t0 = np.asarray(timeline.t0, dtype=float)
+    tt[:, 5] = [round(t) for t in (t0 / dt).tolist()]
+    tt[:, 6] = _exact_offsets(tt[:, 5], dt, t0)
+    rows = {}
+    for i, r in enumerate(timeline.rate.tolist()):
         if r != 0.0:
-            d = r * dt
-            tt[i, :5] = 2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d), math.sin(0.5 * d)
+            if r not in rows:                            # a scheme turns at few rates
+                d = r * dt
+                rows[r] = (2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d),
+                           math.sin(0.5 * d))
+            tt[i, :5] = rows[r]
     return tt
 
 
@@ -484,6 +527,114 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
         turn_out[j] = trn
     seg_state[0] = seg
     phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
+
+
+#: samples of a lane's block in :func:`_gyro_run` / :func:`_accel_run`: their ideal increments,
+#: then their processes, quantiser and time stamps or encoder, then the kept rows copied out,
+#: while the block is in the core's cache
+LANE_BLOCK = 2048
+
+
+@numba.njit(cache=True, nogil=True)
+def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
+              decay, tau_c, rng, sg, tt, lin, phase, iphase, seg_state, fin, targs, stamp, jitter, rng_j,
+              dth_out, q_out, t_out):
+    """The gyro lane of samples k0 .. k0+m-1 in one call, :data:`LANE_BLOCK` samples at a time:
+    :func:`_gyro_lane`'s ideal increments and attitudes, then (``fin``) the triad's noise,
+    processes and quantiser (:func:`rins_cal.processes.triad_kernel`, its arguments ``targs``
+    after the increments) and (``stamp``) the time stamps (:func:`rins_cal.timing._stamps`),
+    then the block's rows into the outputs from row ``o0`` on, the lost samples (``drops``,
+    sorted sample numbers) left out. Returns the next free row. One call for a whole run
+    costs one unboxing of each generator (some 26 us apiece), not one per step."""
+    bd = np.empty((LANE_BLOCK, 3))
+    bq = np.empty((LANE_BLOCK, 4))
+    bt = np.empty(LANE_BLOCK)
+    nd = drops.shape[0]
+    di = np.searchsorted(drops, k0)
+    o = o0
+    for b0 in range(0, m, LANE_BLOCK):
+        mb = min(LANE_BLOCK, m - b0)
+        kb = k0 + b0
+        sd = bd[:mb]
+        _gyro_lane(kb, mb, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
+                   decay, tau_c, rng, sg, tt, lin, phase, iphase, sd, bq[:mb], seg_state)
+        if fin:
+            triad_kernel(sd, *targs)
+        if stamp:
+            _stamps(kb, dt, jitter, rng_j, bt[:mb])
+        for jj in range(mb):
+            if di < nd and drops[di] == kb + jj:
+                di += 1
+                continue
+            dth_out[o, 0] = bd[jj, 0]
+            dth_out[o, 1] = bd[jj, 1]
+            dth_out[o, 2] = bd[jj, 2]
+            q_out[o, 0] = bq[jj, 0]
+            q_out[o, 1] = bq[jj, 1]
+            q_out[o, 2] = bq[jj, 2]
+            q_out[o, 3] = bq[jj, 3]
+            if stamp:
+                t_out[o] = bt[jj]
+            o += 1
+    return o
+
+
+@numba.njit(cache=True, nogil=True)
+def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase,
+               seg_labels, seg_turn, seg_state, fin, targs, dv_out, lab_out, turn_out):
+    """The accelerometer lane's counterpart of :func:`_gyro_run`: :func:`_accel_lane`, then
+    (``fin``) the triad (``targs``), block by block, the kept rows copied out from row ``o0``.
+    Returns the next free row."""
+    bv = np.empty((LANE_BLOCK, 3))
+    bl = np.empty(LANE_BLOCK, dtype=np.int8)
+    bn = np.empty(LANE_BLOCK, dtype=np.int16)
+    nd = drops.shape[0]
+    di = np.searchsorted(drops, k0)
+    o = o0
+    for b0 in range(0, m, LANE_BLOCK):
+        mb = min(LANE_BLOCK, m - b0)
+        kb = k0 + b0
+        sv = bv[:mb]
+        _accel_lane(kb, mb, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
+                    seg_turn, sv, bl[:mb], bn[:mb], seg_state)
+        if fin:
+            triad_kernel(sv, *targs)
+        for jj in range(mb):
+            if di < nd and drops[di] == kb + jj:
+                di += 1
+                continue
+            dv_out[o, 0] = bv[jj, 0]
+            dv_out[o, 1] = bv[jj, 1]
+            dv_out[o, 2] = bv[jj, 2]
+            lab_out[o] = bl[jj]
+            turn_out[o] = bn[jj]
+            o += 1
+    return o
+
+
+@numba.njit(cache=True, nogil=True)
+def _encoder_run(k0, m, o0, drops, eargs, enc_state, enc_out):
+    """The encoder channel of samples k0 .. k0+m-1 (:func:`rins_cal.turntable.encoder_kernel`,
+    its arguments ``eargs`` before the output, state ``enc_state`` carried) block by block, the
+    kept rows copied out from row ``o0``. Returns the next free row. It runs apart from the
+    lanes so that its samples can be shared between the threads (the first part beside the gyro
+    lane, the rest after it: each stream still drawn in order)."""
+    be = np.empty((LANE_BLOCK, 2))
+    nd = drops.shape[0]
+    di = np.searchsorted(drops, k0)
+    o = o0
+    for b0 in range(0, m, LANE_BLOCK):
+        mb = min(LANE_BLOCK, m - b0)
+        kb = k0 + b0
+        encoder_kernel(kb, *eargs, be[:mb], enc_state)
+        for jj in range(mb):
+            if di < nd and drops[di] == kb + jj:
+                di += 1
+                continue
+            enc_out[o, 0] = be[jj, 0]
+            enc_out[o, 1] = be[jj, 1]
+            o += 1
+    return o
 
 
 def _close_gaps(arrays, o0: int, k0: int, m: int, drops: np.ndarray) -> None:
@@ -883,33 +1034,67 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         phase_g, phase_a = np.zeros(4), np.zeros(4)
         iphase_g, iphase_a = np.full(2, -2, dtype=np.int64), np.full(2, -2, dtype=np.int64)
 
-        def gyro_lane(k0, m):
-            o0 = k0 - int(np.searchsorted(drops, k0))
-            sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
-            _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
-                       gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
-                       lin_g, phase_g, iphase_g, sd, sq, seg_state)
-            if paper is not None:
-                sd += paper.increments(sq)
-            if tg.finishes:
-                triad_kernel(sd, *tg.kernel_args)
-            if t_stamp is not None:              # here, not in the accelerometer lane: the lanes' loads balance
-                _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[o0:o0 + m])
-            _close_gaps([a for a in (dth, q, t_stamp) if a is not None], o0, k0, m, drops)
+        if paper is None:
+            # each lane in one compiled call per step (the whole run without progress): the ideal
+            # part, the triad, the stamps block by block, in cache (_gyro_run, _accel_run); the
+            # encoder's first ENCODER_SHARE of the samples on the second thread before the
+            # accelerometer lane, the rest on the main thread after the gyro lane (its stream in
+            # order: the second part waits for the first), which balances the threads
+            step = n if progress is None else PROGRESS_STEP
+            t_out = t_stamp if t_stamp is not None else np.zeros(1)
+            jit, rng_j = (timing.jitter, tstate.rng_jitter) if t_stamp is not None else (0.0, rng_g)
+            rows = {"g": 0, "a": 0, "e": 0}
+            split = int(round(ENCODER_SHARE * n))
+            enc_done = threading.Event()
 
-        def accel_lane(k0, m):
-            o0 = k0 - int(np.searchsorted(drops, k0))
-            rows = slice(o0, o0 + m)
-            _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, am, errors.accel_bias,
-                        rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows],
-                        seg_a)
-            if ta_.finishes:
-                triad_kernel(dvo[rows], *ta_.kernel_args)
-            if encoder is not None:
-                encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
-            _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
+            def gyro_lane(k0, m):
+                rows["g"] = _gyro_run(k0, m, rows["g"], drops, dt, timeline.t0, timeline.duration, timeline.rate,
+                                      coef, gim, q_seg, q_nb, axes, gm, errors.gyro_bias, errors.magnetic, g_th,
+                                      tau_state, decay, tau_c, rng_g, sg, tt, lin_g, phase_g, iphase_g, seg_state,
+                                      tg.finishes, tg.kernel_args, t_stamp is not None, jit, rng_j, dth, q, t_out)
+
+            def accel_lane(k0, m):
+                rows["a"] = _accel_run(k0, m, rows["a"], drops, dt, timeline.t0, timeline.duration, timeline.rate,
+                                       coef, gim, am, errors.accel_bias, rng_a, sa, tt, lin_a, phase_a, iphase_a,
+                                       seg_labels, seg_turn, seg_a, ta_.finishes, ta_.kernel_args, dvo, lab, turn)
+
+            def encoder_part(lo, hi):
+                if encoder is not None:
+                    for k0 in range(lo, hi, step):
+                        rows["e"] = _encoder_run(k0, min(step, hi - k0), rows["e"], drops, enc_args, enc_state,
+                                                 encoder)
+        else:
+            # the paper's thermal reading adds its numpy term between the ideal part and the triad:
+            # the steps in Python (its cumulative sums step by step, as before)
+            def gyro_lane(k0, m):
+                o0 = k0 - int(np.searchsorted(drops, k0))
+                sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
+                _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
+                           gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
+                           lin_g, phase_g, iphase_g, sd, sq, seg_state)
+                sd += paper.increments(sq)
+                if tg.finishes:
+                    triad_kernel(sd, *tg.kernel_args)
+                if t_stamp is not None:              # here, not in the accelerometer lane: the lanes' loads balance
+                    _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[o0:o0 + m])
+                _close_gaps([a for a in (dth, q, t_stamp) if a is not None], o0, k0, m, drops)
+
+            def accel_lane(k0, m):
+                o0 = k0 - int(np.searchsorted(drops, k0))
+                rows = slice(o0, o0 + m)
+                _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, am, errors.accel_bias,
+                            rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows],
+                            turn[rows], seg_a)
+                if ta_.finishes:
+                    triad_kernel(dvo[rows], *ta_.kernel_args)
+                if encoder is not None:
+                    encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
+                _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
 
         def accel_all():
+            if paper is None:
+                encoder_part(0, split)
+                enc_done.set()
             for k0 in range(0, n, step):
                 accel_lane(k0, min(step, n - k0))
 
@@ -918,10 +1103,17 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         for k0 in range(0, n, step):
             m = min(step, n - k0)
             gyro_lane(k0, m)
-            if side is None:
+            if side is None and paper is not None:
                 accel_lane(k0, m)
             if progress is not None and k0 > 0:
                 progress(k0, n)
+        if side is None and paper is None:
+            accel_all()
+        if paper is None:
+            while not enc_done.wait(0.05):          # the encoder's first part (on the second thread)
+                if side is not None and side.done():
+                    side.result()                   # it failed: raise here
+            encoder_part(split, n)
         if side is not None:
             side.result()
             pool.shutdown()

@@ -70,7 +70,8 @@ def test_count_by_the_inverse_is_the_divisions_count_bit_for_bit(q):
     iq = 1.0 / q
     got = [_count(a, q, iq) for a in acc]
     want = [_count_by_division(a, q) for a in acc]
-    bad = [(a, g, w) for a, g, w in zip(acc, got, want) if (g[0], g[1]) != w or math.copysign(1, g[1]) != math.copysign(1, w[1])]
+    bad = [(a, g, w) for a, g, w in zip(acc, got, want)
+           if (g[0], g[1]) != w or math.copysign(1, g[1]) != math.copysign(1, w[1])]
     assert not bad, bad[:5]
     assert all(0.0 <= g[1] < q for g in got)
 

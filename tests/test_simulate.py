@@ -168,3 +168,43 @@ def test_turn_increments_against_extended_precision(scenario):
     # the pieces' times since their segment's start (up to 30 s) carry their ulp, 3.6e-15 s, i.e.
     # 3.5e-13 of a sample; the rounded time k dt late in the run (the former formula) 9e-13 s
     assert (np.abs(d.dv[ks] - dv_ref).max(axis=1) / np.linalg.norm(dv_ref, axis=1)).max() < 1e-12
+
+
+def test_exact_offsets_are_the_exact_rationals():
+    """_turn_tables' e = K dt - t0 from Dekker's exact product: the correctly rounded value the
+    exact rationals give, for segment starts on and off the sample grid, small and late."""
+    from fractions import Fraction
+
+    from rins_cal.simulate import _exact_offsets
+
+    rng = np.random.default_rng(5)
+    for dt in (0.01, 1 / 3, 0.005, 1 / 400, 0.1):
+        t0 = np.concatenate([[0.0, 0.3 * dt, 0.5 * dt, 0.7 * dt, dt, 1.5 * dt], rng.uniform(0, 4e5, 300),
+                             np.round(rng.uniform(0, 4e5, 300) / dt) * dt, np.arange(1, 200) * 30.0])
+        big_k = np.array([round(t) for t in (t0 / dt).tolist()], dtype=float)
+        got = _exact_offsets(big_k, dt, t0)
+        want = [float(Fraction(int(k)) * Fraction(dt) - Fraction(t)) for k, t in zip(big_k, t0)]
+        assert got.tolist() == want
+
+
+def test_lanes_in_steps_or_in_one_call_give_the_same_data(scenario, monkeypatch):
+    """Without progress each lane of the closed form is one compiled call for the whole run;
+    with progress it runs in steps. Steps of an odd size (across the lanes' blocks, the lost
+    samples, the segments) give the same data to the bit, and progress rises to the end."""
+    import rins_cal.simulate as sim
+    from rins_cal.timing import Timing
+    from rins_cal.turntable import Turntable
+
+    e = SensorErrors(gyro_arw=1e-6, accel_vrw=1e-5, gyro_bi_sigma=1e-7, gyro_bi_tau=50.0, gyro_rrw=1e-9,
+                     accel_bi_sigma=1e-5, accel_bi_tau=30.0, accel_rrw=1e-7, gyro_quantum=1e-6, accel_quantum=1e-5)
+    kw = dict(duration=200.0, field_n=np.array([0.0, 3e-5, -4e-5]), timing=Timing(jitter=1e-3, drop_rate=2e-3),
+              turntable=Turntable(encoder=True, encoder_resolution=1e-5, encoder_noise=1e-6))
+    a = simulate(scenario, e, **kw)
+    monkeypatch.setattr(sim, "PROGRESS_STEP", 4099)
+    seen = []
+    b = simulate(scenario, e, progress=lambda done, total: seen.append((done, total)), **kw)
+    for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert a.meta["timing"]["n_dropped"] > 10 and len(a.dtheta) == 20000 - a.meta["timing"]["n_dropped"]
+    done = [d for d, _ in seen]
+    assert len(seen) > 3 and done == sorted(done) and seen[-1] == (20000, 20000)
