@@ -79,8 +79,9 @@ LANE_STEP = 1 << 14
 PROGRESS_STEP = 1 << 17
 #: the share of the encoder channel's samples computed on the second thread (before the
 #: accelerometer lane), the rest on the main thread after the gyro lane: the two threads'
-#: loads balance (measured: gyro lane + triad + stamps about the accelerometer lane + triad)
-ENCODER_SHARE = 0.5
+#: loads balance (measured one-thread at 2 h, case (a): gyro lane + triad + stamps 0.110 s,
+#: accelerometer lane + triad 0.080 s, encoder 0.043 s)
+ENCODER_SHARE = 0.85
 
 
 @numba.njit(cache=True, nogil=True)
@@ -543,8 +544,9 @@ def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, ax
     :func:`_gyro_lane`'s ideal increments and attitudes, then (``fin``) the triad's noise,
     processes and quantiser (:func:`rins_cal.processes.triad_kernel`, its arguments ``targs``
     after the increments) and (``stamp``) the time stamps (:func:`rins_cal.timing._stamps`),
-    then the block's rows into the outputs from row ``o0`` on, the lost samples (``drops``,
-    sorted sample numbers) left out. Returns the next free row. One call for a whole run
+    in place in the outputs from row ``o0`` on, or, for a block with lost samples (``drops``,
+    sorted sample numbers), through buffers whose kept rows are copied out. Returns the next
+    free row. One call for a whole run
     costs one unboxing of each generator (some 26 us apiece), not one per step."""
     bd = np.empty((LANE_BLOCK, 3))
     bq = np.empty((LANE_BLOCK, 4))
@@ -555,13 +557,21 @@ def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, ax
     for b0 in range(0, m, LANE_BLOCK):
         mb = min(LANE_BLOCK, m - b0)
         kb = k0 + b0
-        sd = bd[:mb]
+        lost = di < nd and drops[di] < kb + mb
+        if lost:                       # through the buffers, the kept rows copied out below
+            sd, sq, st = bd[:mb], bq[:mb], bt[:mb]
+        else:                          # in place: the block's rows are its samples
+            sd, sq = dth_out[o:o + mb], q_out[o:o + mb]
+            st = t_out[o:o + mb] if stamp else bt[:mb]
         _gyro_lane(kb, mb, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
-                   decay, tau_c, rng, sg, tt, lin, phase, iphase, sd, bq[:mb], seg_state)
+                   decay, tau_c, rng, sg, tt, lin, phase, iphase, sd, sq, seg_state)
         if fin:
             triad_kernel(sd, *targs)
         if stamp:
-            _stamps(kb, dt, jitter, rng_j, bt[:mb])
+            _stamps(kb, dt, jitter, rng_j, st)
+        if not lost:
+            o += mb
+            continue
         for jj in range(mb):
             if di < nd and drops[di] == kb + jj:
                 di += 1
@@ -594,11 +604,18 @@ def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, s
     for b0 in range(0, m, LANE_BLOCK):
         mb = min(LANE_BLOCK, m - b0)
         kb = k0 + b0
-        sv = bv[:mb]
+        lost = di < nd and drops[di] < kb + mb
+        if lost:
+            sv, sl, sn = bv[:mb], bl[:mb], bn[:mb]
+        else:
+            sv, sl, sn = dv_out[o:o + mb], lab_out[o:o + mb], turn_out[o:o + mb]
         _accel_lane(kb, mb, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
-                    seg_turn, sv, bl[:mb], bn[:mb], seg_state)
+                    seg_turn, sv, sl, sn, seg_state)
         if fin:
             triad_kernel(sv, *targs)
+        if not lost:
+            o += mb
+            continue
         for jj in range(mb):
             if di < nd and drops[di] == kb + jj:
                 di += 1
@@ -626,6 +643,10 @@ def _encoder_run(k0, m, o0, drops, eargs, enc_state, enc_out):
     for b0 in range(0, m, LANE_BLOCK):
         mb = min(LANE_BLOCK, m - b0)
         kb = k0 + b0
+        if not (di < nd and drops[di] < kb + mb):
+            encoder_kernel(kb, *eargs, enc_out[o:o + mb], enc_state)
+            o += mb
+            continue
         encoder_kernel(kb, *eargs, be[:mb], enc_state)
         for jj in range(mb):
             if di < nd and drops[di] == kb + jj:
