@@ -75,8 +75,8 @@ import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
-           "quantise", "quantise_dithered", "triad_kernel", "innovation_step", "finish_axis", "draw_block",
-           "DRAW_BLOCK", "QUANTISERS"]
+           "quantise", "quantise_dithered", "triad_kernel", "triad_kernel_gains", "innovation_step", "finish_axis",
+           "draw_block", "DRAW_BLOCK", "QUANTISERS"]
 
 from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 
@@ -298,10 +298,11 @@ def draw_block(rng, normal, out, n):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, dith):
+def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, dith, pre, gains):
     """:func:`triad_kernel`'s loop; inlined with constant flags, one specialised loop per
     combination (with the flags known the compiler drops the branches and keeps the state in
-    registers: 2.5 times faster than one loop testing them)."""
+    registers: 2.5 times faster than one loop testing them). ``pre``: the gains and sqrt(S) of
+    each sample given in ``gains`` ``(m, 3)`` (computed, and ``cov`` carried, by the caller)."""
     p00, p01, p11 = cov[0], cov[1], cov[2]
     x00, x01, x10, x11, x20, x21 = xhat[0, 0], xhat[0, 1], xhat[1, 0], xhat[1, 1], xhat[2, 0], xhat[2, 1]
     r0, r1, r2, l0, l1, l2 = rem[0], rem[1], rem[2], last[0], last[1], last[2]
@@ -322,7 +323,12 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
         for jj in range(mb):
             j = jb + jj
             if act:
-                p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
+                if pre:
+                    k0 = gains[j, 0]
+                    k1 = gains[j, 1]
+                    ss = gains[j, 2]
+                else:
+                    p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
             i = 3 * jj
             x[j, 0], x00, x01, r0, l0 = finish_axis(x[j, 0], zb[i], ub[i], act, ss, k0, k1, w, ph, h0, h1, x00, x01,
                                                     qq, iq, dith, r0, l0)
@@ -330,7 +336,8 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
                                                     x10, x11, qq, iq, dith, r1, l1)
             x[j, 2], x20, x21, r2, l2 = finish_axis(x[j, 2], zb[i + 2], ub[i + 2], act, ss, k0, k1, w, ph, h0, h1,
                                                     x20, x21, qq, iq, dith, r2, l2)
-    cov[0], cov[1], cov[2] = p00, p01, p11
+    if not pre:
+        cov[0], cov[1], cov[2] = p00, p01, p11
     xhat[0, 0], xhat[0, 1], xhat[1, 0], xhat[1, 1], xhat[2, 0], xhat[2, 1] = x00, x01, x10, x11, x20, x21
     rem[0], rem[1], rem[2], last[0], last[1], last[2] = r0, r1, r2, l0, l1, l2
 
@@ -346,17 +353,33 @@ def triad_kernel(x, rng, coef, cov, xhat, q, dith, rem, last, rngd):
     three a sample), remainder ``rem`` and last dither angle ``last`` carried."""
     act = coef[1] > 0.0
     white = coef[0] > 0.0
+    g = np.zeros((1, 3))
     if q > 0.0:
         if dith:
             if act:
-                _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, True)
+                _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, True, False, g)
             else:
-                _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, True, True)
+                _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, True, True, False, g)
         elif act:
-            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, False)
+            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, False, False, g)
         else:
-            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, True, False)
+            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, True, False, False, g)
     elif act:
-        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, False, False)
+        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, False, False, False, g)
     else:
-        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, False, False)
+        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, False, white, False, False, False, g)
+
+
+@numba.njit(cache=True, nogil=True)
+def triad_kernel_gains(x, gains, rng, coef, cov, xhat, q, dith, rem, last, rngd):
+    """:func:`triad_kernel` for active processes whose deterministic recursion (the gains K0, K1
+    and sqrt(S) of each sample, ``gains`` ``(m, 3)``, from :func:`innovation_step`; ``cov``
+    carried) the caller has already run: a simulator lane runs it beside its own arithmetic,
+    where its latency-bound chain (some 50 cycles a sample) costs nothing. The same numbers."""
+    if q > 0.0:
+        if dith:
+            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, True, True, gains)
+        else:
+            _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, True, False, True, gains)
+    else:
+        _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, True, True, False, False, True, gains)

@@ -46,7 +46,8 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import DRAW_BLOCK, ProcessState, TriadProcess, draw_block, triad_kernel
+from .processes import (DRAW_BLOCK, ProcessState, TriadProcess, draw_block, innovation_step, triad_kernel,
+                        triad_kernel_gains)
 from .thermal_paper import PaperThermal
 from .config import InputError
 from .kinematics import QuadraturePath, errors_kernel
@@ -287,7 +288,8 @@ def _span_integrals(seg, k, dt, t0s, durs, rates, coef, gim, tt, integ):
 
 @numba.njit(cache=True, nogil=True)
 def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
-               decay, tau_c, rng, sg, tt, lin, phase, iphase, dth_out, q_out, seg_state):
+               decay, tau_c, rng, sg, tt, lin, phase, iphase, dth_out, q_out, seg_state, pre, pcov, pcoef,
+               gains):
     """The gyro lane's ideal part, samples k0 .. k0+m-1: angle increments (closed form of the
     segment coefficients ``coef``, see :func:`_segment_coefficients`, rows 0 (Earth rate),
     2 (field), 3 (gravity direction) and the gimbal rate ``gim``) with the deterministic errors
@@ -304,6 +306,12 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     sample across a segment boundary is integrated piece by piece (:func:`_span_integrals`)."""
     seg = seg_state[0]
     t_next, t_end = _bounds(seg, t0s, durs)
+    # ``pre``: the triad's innovations recursion (rins_cal.processes.innovation_step) advanced
+    # here, its gains and sqrt(S) into ``gains`` for triad_kernel_gains: its latency-bound chain
+    # runs beside this lane's arithmetic
+    c00, c01, c11 = pcov[0], pcov[1], pcov[2]
+    cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr = (pcoef[2], pcoef[3], pcoef[4], pcoef[5], pcoef[6], pcoef[7],
+                                                   pcoef[8], pcoef[9], pcoef[10])
     pcm, psm, pce, pse, pk, pseg = phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1]
     integ = np.zeros((4, 3))
     tmp = np.zeros(3)
@@ -455,19 +463,32 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             dth_out[j, c] = xv[c]
         for c in range(4):
             q_out[j, c] = qv[c]
+        if pre:
+            c00, c01, c11, gk0, gk1, gss = innovation_step(c00, c01, c11, cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr)
+            gains[j, 0] = gk0
+            gains[j, 1] = gk1
+            gains[j, 2] = gss
     seg_state[0] = seg
     phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
+    if pre:
+        pcov[0], pcov[1], pcov[2] = c00, c01, c11
     tau_state[0], tau_state[1], tau_state[2] = g0, g1, g2
 
 
 @numba.njit(cache=True, nogil=True)
 def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
-                seg_turn, dv_out, lab_out, turn_out, seg_state):
+                seg_turn, dv_out, lab_out, turn_out, seg_state, pre, pcov, pcoef, gains):
     """The accelerometer lane's ideal part, beside :func:`_gyro_lane`: velocity increments
     (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
     ``sa``; and each interval's stop label and turn number."""
     seg = seg_state[0]
     t_next, t_end = _bounds(seg, t0s, durs)
+    # ``pre``: the triad's innovations recursion (rins_cal.processes.innovation_step) advanced
+    # here, its gains and sqrt(S) into ``gains`` for triad_kernel_gains: its latency-bound chain
+    # runs beside this lane's arithmetic
+    c00, c01, c11 = pcov[0], pcov[1], pcov[2]
+    cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr = (pcoef[2], pcoef[3], pcoef[4], pcoef[5], pcoef[6], pcoef[7],
+                                                   pcoef[8], pcoef[9], pcoef[10])
     pcm, psm, pce, pse, pk, pseg = phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1]
     pre_dv = np.zeros(3)
     xv = np.zeros(3)
@@ -526,8 +547,15 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
             dv_out[j, c] = xv[c]
         lab_out[j] = lab
         turn_out[j] = trn
+        if pre:
+            c00, c01, c11, gk0, gk1, gss = innovation_step(c00, c01, c11, cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr)
+            gains[j, 0] = gk0
+            gains[j, 1] = gk1
+            gains[j, 2] = gss
     seg_state[0] = seg
     phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
+    if pre:
+        pcov[0], pcov[1], pcov[2] = c00, c01, c11
 
 
 #: samples of a lane's block in :func:`_gyro_run` / :func:`_accel_run`: their ideal increments,
@@ -551,6 +579,8 @@ def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, ax
     bd = np.empty((LANE_BLOCK, 3))
     bq = np.empty((LANE_BLOCK, 4))
     bt = np.empty(LANE_BLOCK)
+    bg_ = np.empty((LANE_BLOCK, 3))
+    pre = fin and targs[1][1] > 0.0                # active processes: their recursion in the lane
     nd = drops.shape[0]
     di = np.searchsorted(drops, k0)
     o = o0
@@ -564,8 +594,11 @@ def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, ax
             sd, sq = dth_out[o:o + mb], q_out[o:o + mb]
             st = t_out[o:o + mb] if stamp else bt[:mb]
         _gyro_lane(kb, mb, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
-                   decay, tau_c, rng, sg, tt, lin, phase, iphase, sd, sq, seg_state)
-        if fin:
+                   decay, tau_c, rng, sg, tt, lin, phase, iphase, sd, sq, seg_state, pre, targs[2], targs[1],
+                   bg_[:mb])
+        if pre:
+            triad_kernel_gains(sd, bg_[:mb], *targs)
+        elif fin:
             triad_kernel(sd, *targs)
         if stamp:
             _stamps(kb, dt, jitter, rng_j, st)
@@ -598,6 +631,8 @@ def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, s
     bv = np.empty((LANE_BLOCK, 3))
     bl = np.empty(LANE_BLOCK, dtype=np.int8)
     bn = np.empty(LANE_BLOCK, dtype=np.int16)
+    bg_ = np.empty((LANE_BLOCK, 3))
+    pre = fin and targs[1][1] > 0.0
     nd = drops.shape[0]
     di = np.searchsorted(drops, k0)
     o = o0
@@ -610,8 +645,10 @@ def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, s
         else:
             sv, sl, sn = dv_out[o:o + mb], lab_out[o:o + mb], turn_out[o:o + mb]
         _accel_lane(kb, mb, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
-                    seg_turn, sv, sl, sn, seg_state)
-        if fin:
+                    seg_turn, sv, sl, sn, seg_state, pre, targs[2], targs[1], bg_[:mb])
+        if pre:
+            triad_kernel_gains(sv, bg_[:mb], *targs)
+        elif fin:
             triad_kernel(sv, *targs)
         if not lost:
             o += mb
@@ -1087,12 +1124,13 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         else:
             # the paper's thermal reading adds its numpy term between the ideal part and the triad:
             # the steps in Python (its cumulative sums step by step, as before)
+            no_gains = np.zeros((1, 3))
             def gyro_lane(k0, m):
                 o0 = k0 - int(np.searchsorted(drops, k0))
                 sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
                 _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
                            gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
-                           lin_g, phase_g, iphase_g, sd, sq, seg_state)
+                           lin_g, phase_g, iphase_g, sd, sq, seg_state, False, tg.state.cov, tg.coef, no_gains)
                 sd += paper.increments(sq)
                 if tg.finishes:
                     triad_kernel(sd, *tg.kernel_args)
@@ -1105,7 +1143,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 rows = slice(o0, o0 + m)
                 _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, am, errors.accel_bias,
                             rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows],
-                            turn[rows], seg_a)
+                            turn[rows], seg_a, False, ta_.state.cov, ta_.coef, no_gains)
                 if ta_.finishes:
                     triad_kernel(dvo[rows], *ta_.kernel_args)
                 if encoder is not None:
