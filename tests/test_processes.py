@@ -428,3 +428,38 @@ def test_dithered_quantiser_agrees_with_the_linear_engine_at_100_hz():
     assert abs(r["z"]) < 3.0 and abs(r["z_raw"]) < 3.0, r
     r = _quantiser_agreement("dithered", 200, 2.0, 10.0)
     assert abs(r["z"]) < 3.0 and abs(r["z_raw"]) < 3.0, r
+
+
+@pytest.mark.parametrize("quantum, dithered", [(0.0, False), (1e-5, False), (1e-5, True)])
+def test_triad_kernel_with_given_gains_is_the_triad_kernel(quantum, dithered):
+    """The lanes run the innovations recursion themselves and hand its gains to
+    triad_kernel_gains: with the gains of innovation_step the same numbers as triad_kernel,
+    the carried state (covariance included) the same after."""
+    from rins_cal.processes import ProcessState, innovation_step, triad_kernel, triad_kernel_gains
+
+    h = 0.01
+    proc = TriadProcess.of(1e-5, 30.0, 1e-7, quantum, h)
+    coef = proc.innovations(1e-4)
+    x = np.random.default_rng(3).normal(0.098, 1e-3, (5000, 3))
+
+    def state():
+        st = ProcessState()
+        st.xhat[:, 0] = [1e-5, -2e-5, 3e-6]
+        st.remainder = np.array([0.2, 0.5, 0.9]) * quantum
+        return st
+
+    a, b = x.copy(), x.copy()
+    sa, sb = state(), state()
+    ra = (np.random.default_rng(11), np.random.default_rng(12))
+    rb = (np.random.default_rng(11), np.random.default_rng(12))
+    triad_kernel(a, ra[0], coef, sa.cov, sa.xhat, quantum, dithered, sa.remainder, sa.dither, ra[1])
+    gains = np.empty((len(x), 3))
+    p = (0.0, 0.0, 0.0)
+    for j in range(len(x)):
+        *p, k0, k1, ss = innovation_step(*p, *coef[2:])
+        gains[j] = k0, k1, ss
+    sb.cov[:] = p
+    triad_kernel_gains(b, gains, rb[0], coef, sb.cov, sb.xhat, quantum, dithered, sb.remainder, sb.dither, rb[1])
+    assert np.array_equal(a, b)
+    for k in ("cov", "xhat", "remainder", "dither"):
+        assert np.array_equal(getattr(sa, k), getattr(sb, k)), k
