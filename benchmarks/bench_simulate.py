@@ -32,13 +32,12 @@ Floors measured in the same run: the normal draws alone, with the simulator's ow
 noises) and 18 (what white noise, Gauss-Markov and random walk on both triads took when each
 process state was drawn: the floor of the former "every new error" path), and case (a)'s own
 draws (6 normals for the sensors, 2 for the encoder, 1 uniform for the jitter a sample). The
-closed form runs as two lanes side by side (``threads=2``, rins_cal.simulate), each one
-compiled call: the gyro lane (ideal angle increments, attitude, gyro noise, processes and
-quantiser, time stamps) on the main thread, then the second half of the encoder channel; the
-first half of the encoder channel, then the accelerometer lane (ideal velocity increments,
-labels, accelerometer noise, processes and quantiser) on the second; case (a) is also timed
-on one thread (``threads=1``, the lanes one after the other) in the same run. The data do not
-depend on it.
+closed form runs as three chains of steps on two threads (``threads=2``, rins_cal.simulate):
+the gyro lane (ideal angle increments, attitude, gyro noise, processes and quantiser, time
+stamps), the accelerometer lane (ideal velocity increments, labels, accelerometer noise,
+processes and quantiser) and the encoder channel, each step taken by whichever thread is
+free; case (a) is also timed on one thread (``threads=1``, the chains' steps one after the
+other) in the same run. The data do not depend on it.
 
 ``--against REV`` times the simulator of a git revision and compares the outputs of the plain
 case and of case (a) over the first 2 h, saying whether they are bit-identical.

@@ -16,16 +16,16 @@ state starts settled in the start attitude (``tau(0) = u_g,s(0)``).
 
 White noise comes from a ``numpy.random.Generator`` (one stream per run), so the same
 seed gives bit-identical data; the hot loops are compiled with numba and run in
-steps so a long run shows progress. The closed form runs as two lanes that share nothing
+steps so a long run shows progress. In the closed form two lanes that share nothing
 (:func:`_gyro_lane`: ideal angle increments, attitude, the gyro's noise, processes
-(innovations form, :mod:`rins_cal.processes`) and quantiser; :func:`_accel_lane`: ideal
-velocity increments, labels, the accelerometer's, then the encoder; the time stamps go with
-the gyro lane, which has less to do), one per thread, side by side, each one compiled call
-(:func:`_gyro_run`, :func:`_accel_run`: block by block in cache, ideal part, triad, stamps or
-encoder, the lost samples left out as the rows are copied; in steps of :data:`PROGRESS_STEP`
-when progress is reported). The per-sample paths pass no array to a helper (each would cost
-atomic reference counting every sample, on arrays both lanes share); the
-quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
+(innovations form, :mod:`rins_cal.processes`) and quantiser, the time stamps;
+:func:`_accel_lane`: ideal velocity increments, labels, the accelerometer's) and the encoder
+channel (:func:`_encoder_run`) are three chains of steps
+(:func:`_gyro_run`, :func:`_accel_run`: block by block in cache, ideal part, triad, stamps,
+the lost samples left out as the rows are copied), each step taken by whichever of the two
+threads is free (:class:`_Chains`), each chain's steps in order. The per-sample paths pass no
+array to a helper (each would cost atomic reference counting every sample, on arrays both
+lanes share); the quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
 thread finishes the step before. Every stream is drawn in order by one thread, so the data do
 not depend on the thread count or the chunk.
 """
@@ -78,11 +78,14 @@ LANE_STEP = 1 << 14
 #: the samples of one compiled call of a lane when progress is reported (without, a lane is one
 #: call for the whole run)
 PROGRESS_STEP = 1 << 17
-#: the share of the encoder channel's samples computed on the second thread (before the
-#: accelerometer lane), the rest on the main thread after the gyro lane: the two threads'
-#: loads balance (measured one-thread at 2 h, case (a): gyro lane + triad + stamps 0.110 s,
-#: accelerometer lane + triad 0.080 s, encoder 0.043 s)
-ENCODER_SHARE = 0.85
+#: the samples of one step of a chain of the closed form (:class:`_Chains`): small enough that
+#: the threads' last steps end close together, large enough that a step's call (some 26 us per
+#: generator it unboxes) is cheap
+SCHED_STEP = 1 << 16
+#: the chains' costs per sample relative to one another (measured one-thread at 2 h, case (a):
+#: gyro run 0.114 s, accelerometer run 0.080 s, encoder 0.045 s): the free thread takes the
+#: chain with the most work left
+CHAIN_COST = {"g": 1.0, "a": 0.7, "e": 0.4}
 
 
 @numba.njit(cache=True, nogil=True)
@@ -790,6 +793,57 @@ def _scheme_timeline(scheme, duration: float, turntable) -> Timeline:
         return scheme.timeline(duration, turntable=turntable)
 
 
+class _Chains:
+    """Chains of steps shared by the threads: ``chains`` maps a name to ``fn(k0, m)``, which must
+    see its chain's steps in order (its streams and carried state), one at a time; the chains
+    are independent. Each thread calls :meth:`work`: it takes the next step of the free chain
+    with the most work left (``cost`` per sample), runs it, and so on until every step is
+    handed out; with nothing free it waits for a step to end. The data cannot depend on which
+    thread runs what; a thread without a core simply runs fewer steps."""
+
+    def __init__(self, chains: dict, n: int, step: int, cost: dict):
+        self.chains, self.n, self.step, self.cost = chains, n, step, cost
+        self.next = dict.fromkeys(chains, 0)
+        self.done = dict.fromkeys(chains, 0)
+        self.busy: set = set()
+        self.error: BaseException | None = None
+        self.cond = threading.Condition()
+
+    def work(self, progress=None):
+        """Run steps until none is left to hand out; ``progress(done, n)`` after each of this
+        thread's steps (done: the samples every chain has finished)."""
+        while True:
+            with self.cond:
+                while True:
+                    if self.error is not None:
+                        return
+                    free = [c for c in self.chains if c not in self.busy and self.next[c] < self.n]
+                    if free:
+                        break
+                    if all(k >= self.n for k in self.next.values()):
+                        return
+                    self.cond.wait()
+                c = max(free, key=lambda c: (self.n - self.next[c]) * self.cost.get(c, 1.0))
+                k0 = self.next[c]
+                m = min(self.step, self.n - k0)
+                self.next[c] = k0 + m
+                self.busy.add(c)
+            try:
+                self.chains[c](k0, m)
+            except BaseException as exc:
+                with self.cond:
+                    self.error = exc
+                    self.cond.notify_all()
+                raise
+            with self.cond:
+                self.busy.discard(c)
+                self.done[c] = k0 + m
+                self.cond.notify_all()
+                done = min(self.done.values())
+            if progress is not None and 0 < done < self.n:
+                progress(done, self.n)
+
+
 class _SerialPool:
     """Stands in for a thread pool when there is nothing to run beside the main kernel."""
 
@@ -1093,17 +1147,14 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         iphase_g, iphase_a = np.full(2, -2, dtype=np.int64), np.full(2, -2, dtype=np.int64)
 
         if paper is None:
-            # each lane in one compiled call per step (the whole run without progress): the ideal
-            # part, the triad, the stamps block by block, in cache (_gyro_run, _accel_run); the
-            # encoder's first ENCODER_SHARE of the samples on the second thread before the
-            # accelerometer lane, the rest on the main thread after the gyro lane (its stream in
-            # order: the second part waits for the first), which balances the threads
-            step = n if progress is None else PROGRESS_STEP
+            # three chains of steps (the gyro run: ideal part, triad, stamps; the accelerometer run;
+            # the encoder), each run in order by whichever thread is free (_Chains): every stream
+            # is drawn in order, and a thread the machine does not give a core leaves its work to
+            # the other instead of holding it up
+            step = SCHED_STEP if progress is None else min(SCHED_STEP, PROGRESS_STEP)
             t_out = t_stamp if t_stamp is not None else np.zeros(1)
             jit, rng_j = (timing.jitter, tstate.rng_jitter) if t_stamp is not None else (0.0, rng_g)
             rows = {"g": 0, "a": 0, "e": 0}
-            split = int(round(ENCODER_SHARE * n))
-            enc_done = threading.Event()
 
             def gyro_lane(k0, m):
                 rows["g"] = _gyro_run(k0, m, rows["g"], drops, dt, timeline.t0, timeline.duration, timeline.rate,
@@ -1116,11 +1167,12 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                                        coef, gim, am, errors.accel_bias, rng_a, sa, tt, lin_a, phase_a, iphase_a,
                                        seg_labels, seg_turn, seg_a, ta_.finishes, ta_.kernel_args, dvo, lab, turn)
 
-            def encoder_part(lo, hi):
-                if encoder is not None:
-                    for k0 in range(lo, hi, step):
-                        rows["e"] = _encoder_run(k0, min(step, hi - k0), rows["e"], drops, enc_args, enc_state,
-                                                 encoder)
+            def encoder_step(k0, m):
+                rows["e"] = _encoder_run(k0, m, rows["e"], drops, enc_args, enc_state, encoder)
+
+            chains = {"g": gyro_lane, "a": accel_lane}
+            if encoder is not None:
+                chains["e"] = encoder_step
         else:
             # the paper's thermal reading adds its numpy term between the ideal part and the triad:
             # the steps in Python (its cumulative sums step by step, as before)
@@ -1150,31 +1202,31 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
                 _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
 
-        def accel_all():
-            if paper is None:
-                encoder_part(0, split)
-                enc_done.set()
-            for k0 in range(0, n, step):
-                accel_lane(k0, min(step, n - k0))
-
         pool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
-        side = pool.submit(accel_all) if pool is not None else None
-        for k0 in range(0, n, step):
-            m = min(step, n - k0)
-            gyro_lane(k0, m)
-            if side is None and paper is not None:
-                accel_lane(k0, m)
-            if progress is not None and k0 > 0:
-                progress(k0, n)
-        if side is None and paper is None:
-            accel_all()
         if paper is None:
-            while not enc_done.wait(0.05):          # the encoder's first part (on the second thread)
-                if side is not None and side.done():
-                    side.result()                   # it failed: raise here
-            encoder_part(split, n)
-        if side is not None:
-            side.result()
+            sched = _Chains(chains, n, step, CHAIN_COST)
+            side = pool.submit(sched.work) if pool is not None else None
+            try:
+                sched.work(progress)
+            finally:
+                if side is not None:
+                    side.result()
+        else:
+            def accel_all():
+                for k0 in range(0, n, step):
+                    accel_lane(k0, min(step, n - k0))
+
+            side = pool.submit(accel_all) if pool is not None else None
+            for k0 in range(0, n, step):
+                m = min(step, n - k0)
+                gyro_lane(k0, m)
+                if side is None:
+                    accel_lane(k0, m)
+                if progress is not None and k0 > 0:
+                    progress(k0, n)
+            if side is not None:
+                side.result()
+        if pool is not None:
             pool.shutdown()
         if lost:
             dth, dvo, q, lab, turn, t_stamp = (a[:n_out] for a in (dth, dvo, q, lab, turn, t_stamp))

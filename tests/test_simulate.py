@@ -188,9 +188,10 @@ def test_exact_offsets_are_the_exact_rationals():
 
 
 def test_lanes_in_steps_or_in_one_call_give_the_same_data(scenario, monkeypatch):
-    """Without progress each lane of the closed form is one compiled call for the whole run;
-    with progress it runs in steps. Steps of an odd size (across the lanes' blocks, the lost
-    samples, the segments) give the same data to the bit, and progress rises to the end."""
+    """The closed form's chains (gyro run, accelerometer run, encoder) run in steps taken by
+    whichever thread is free. Steps of an odd size (across the lanes' blocks, the lost samples,
+    the segments), on one thread or two, give the data of the default steps to the bit, and
+    progress rises to the end."""
     import rins_cal.simulate as sim
     from rins_cal.timing import Timing
     from rins_cal.turntable import Turntable
@@ -202,9 +203,11 @@ def test_lanes_in_steps_or_in_one_call_give_the_same_data(scenario, monkeypatch)
     a = simulate(scenario, e, **kw)
     monkeypatch.setattr(sim, "PROGRESS_STEP", 4099)
     seen = []
-    b = simulate(scenario, e, progress=lambda done, total: seen.append((done, total)), **kw)
+    b = simulate(scenario, e, progress=lambda done, total: seen.append((done, total)), threads=1, **kw)
+    c = simulate(scenario, e, progress=lambda done, total: None, threads=2, **kw)   # chains on two threads
     for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp", "encoder"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
+        assert np.array_equal(getattr(a, k), getattr(c, k)), k
     assert a.meta["timing"]["n_dropped"] > 10 and len(a.dtheta) == 20000 - a.meta["timing"]["n_dropped"]
     done = [d for d, _ in seen]
     assert len(seen) > 3 and done == sorted(done) and seen[-1] == (20000, 20000)
