@@ -568,6 +568,21 @@ LANE_BLOCK = 2048
 
 
 @numba.njit(cache=True, nogil=True)
+def _kept_rows(src, dst, o, kb, drops, di):
+    """Copy the rows of a block (``src``: samples kb, kb+1, ...) that are not lost (``drops``,
+    sorted, from index ``di`` on) into ``dst`` from row ``o``; returns (next row, next drop
+    index)."""
+    nd = drops.shape[0]
+    for jj in range(src.shape[0]):
+        if di < nd and drops[di] == kb + jj:
+            di += 1
+            continue
+        dst[o] = src[jj]
+        o += 1
+    return o, di
+
+
+@numba.njit(cache=True, nogil=True)
 def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
               decay, tau_c, rng, sg, tt, lin, phase, iphase, seg_state, fin, targs, stamp, jitter, rng_j,
               dth_out, q_out, t_out):
@@ -608,20 +623,10 @@ def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, ax
         if not lost:
             o += mb
             continue
-        for jj in range(mb):
-            if di < nd and drops[di] == kb + jj:
-                di += 1
-                continue
-            dth_out[o, 0] = bd[jj, 0]
-            dth_out[o, 1] = bd[jj, 1]
-            dth_out[o, 2] = bd[jj, 2]
-            q_out[o, 0] = bq[jj, 0]
-            q_out[o, 1] = bq[jj, 1]
-            q_out[o, 2] = bq[jj, 2]
-            q_out[o, 3] = bq[jj, 3]
-            if stamp:
-                t_out[o] = bt[jj]
-            o += 1
+        _kept_rows(bq[:mb], q_out, o, kb, drops, di)
+        if stamp:
+            _kept_rows(bt[:mb], t_out, o, kb, drops, di)
+        o, di = _kept_rows(bd[:mb], dth_out, o, kb, drops, di)
     return o
 
 
@@ -656,16 +661,9 @@ def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, s
         if not lost:
             o += mb
             continue
-        for jj in range(mb):
-            if di < nd and drops[di] == kb + jj:
-                di += 1
-                continue
-            dv_out[o, 0] = bv[jj, 0]
-            dv_out[o, 1] = bv[jj, 1]
-            dv_out[o, 2] = bv[jj, 2]
-            lab_out[o] = bl[jj]
-            turn_out[o] = bn[jj]
-            o += 1
+        _kept_rows(bl[:mb], lab_out, o, kb, drops, di)
+        _kept_rows(bn[:mb], turn_out, o, kb, drops, di)
+        o, di = _kept_rows(bv[:mb], dv_out, o, kb, drops, di)
     return o
 
 
@@ -673,9 +671,8 @@ def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, s
 def _encoder_run(k0, m, o0, drops, eargs, enc_state, enc_out):
     """The encoder channel of samples k0 .. k0+m-1 (:func:`rins_cal.turntable.encoder_kernel`,
     its arguments ``eargs`` before the output, state ``enc_state`` carried) block by block, the
-    kept rows copied out from row ``o0``. Returns the next free row. It runs apart from the
-    lanes so that its samples can be shared between the threads (the first part beside the gyro
-    lane, the rest after it: each stream still drawn in order)."""
+    kept rows copied out from row ``o0``. Returns the next free row. A chain of its own
+    (:class:`_Chains`), so that either thread can take its steps."""
     be = np.empty((LANE_BLOCK, 2))
     nd = drops.shape[0]
     di = np.searchsorted(drops, k0)
@@ -688,13 +685,7 @@ def _encoder_run(k0, m, o0, drops, eargs, enc_state, enc_out):
             o += mb
             continue
         encoder_kernel(kb, *eargs, be[:mb], enc_state)
-        for jj in range(mb):
-            if di < nd and drops[di] == kb + jj:
-                di += 1
-                continue
-            enc_out[o, 0] = be[jj, 0]
-            enc_out[o, 1] = be[jj, 1]
-            o += 1
+        o, di = _kept_rows(be[:mb], enc_out, o, kb, drops, di)
     return o
 
 
