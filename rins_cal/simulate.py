@@ -16,12 +16,16 @@ state starts settled in the start attitude (``tau(0) = u_g,s(0)``).
 
 White noise comes from a ``numpy.random.Generator`` (one stream per run), so the same
 seed gives bit-identical data; the hot loops are compiled with numba and run in
-steps so a long run shows progress. The closed form runs as two lanes that share nothing
+steps so a long run shows progress. In the closed form two lanes that share nothing
 (:func:`_gyro_lane`: ideal angle increments, attitude, the gyro's noise, processes
-(innovations form, :mod:`rins_cal.processes`) and quantiser; :func:`_accel_lane`: ideal
-velocity increments, labels, the accelerometer's, then the encoder; the time stamps go with
-the gyro lane, which has less to do), one per thread, side by side (:data:`LANE_STEP`); the
-quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
+(innovations form, :mod:`rins_cal.processes`) and quantiser, the time stamps;
+:func:`_accel_lane`: ideal velocity increments, labels, the accelerometer's) and the encoder
+channel (:func:`_encoder_run`) are three chains of steps
+(:func:`_gyro_run`, :func:`_accel_run`: block by block in cache, ideal part, triad, stamps,
+the lost samples left out as the rows are copied), each step taken by whichever of the two
+threads is free (:class:`_Chains`), each chain's steps in order. The per-sample paths pass no
+array to a helper (each would cost atomic reference counting every sample, on arrays both
+lanes share); the quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
 thread finishes the step before. Every stream is drawn in order by one thread, so the data do
 not depend on the thread count or the chunk.
 """
@@ -30,6 +34,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -41,7 +46,8 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import ProcessState, TriadProcess, triad_kernel
+from .processes import (DRAW_BLOCK, ProcessState, TriadProcess, draw_block, innovation_step, triad_kernel,
+                        triad_kernel_gains)
 from .thermal_paper import PaperThermal
 from .config import InputError
 from .kinematics import QuadraturePath, errors_kernel
@@ -66,21 +72,43 @@ STREAMS = {
     "dropped_samples": NOISE_STREAM + 10,
     "gyro_dither": NOISE_STREAM + 11, "accel_dither": NOISE_STREAM + 12,
 }
-#: the samples of one step of a lane of the closed-form path (the progress is reported step by
-#: step)
+#: the samples of one step of a lane of the closed-form path with the paper's thermal reading
+#: (its numpy term is added between the ideal part and the triad, step by step)
 LANE_STEP = 1 << 14
+#: the samples of one compiled call of a lane when progress is reported (without, a lane is one
+#: call for the whole run)
+PROGRESS_STEP = 1 << 17
+#: the samples of one step of a chain of the closed form (:class:`_Chains`): small enough that
+#: the threads' last steps end close together, large enough that a step's call (some 26 us per
+#: generator it unboxes) is cheap
+SCHED_STEP = 1 << 16
+#: the chains' costs per sample relative to one another (measured one-thread at 2 h, case (a):
+#: gyro run 0.114 s, accelerometer run 0.080 s, encoder 0.045 s): the free thread takes the
+#: chain with the most work left
+CHAIN_COST = {"g": 1.0, "a": 0.7, "e": 0.4}
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _interval(seg, k, dt, t0s, durs):
-    """Sample k's interval [ta, tb], the segment ta lies in (searched on from segment ``seg``)
-    and whether the interval ends in it too."""
+@numba.njit(cache=True, nogil=True)
+def _bounds(seg, t0s, durs):
+    """(start of the segment after ``seg``, end of ``seg``), both inf for the last segment: a
+    lane's sample k lies in ``seg`` while k dt is below the first and ends in it while
+    (k + 1) dt is not above the second."""
+    if seg + 1 < t0s.shape[0]:
+        return t0s[seg + 1], t0s[seg] + durs[seg]
+    return math.inf, math.inf
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance(seg, ta, t0s, durs):
+    """The segment a time ``ta`` lies in (searched on from segment ``seg``) and its
+    :func:`_bounds`. The lanes call it only when ``ta`` has reached the next segment: a call
+    that takes arrays costs two reference-count operations per array (atomic, and on arrays
+    both lanes read, shared between the cores), so the per-sample path takes none."""
     nseg = t0s.shape[0]
-    ta = k * dt
-    tb = (k + 1) * dt
     while seg + 1 < nseg and t0s[seg + 1] <= ta:
         seg += 1
-    return ta, tb, seg, seg + 1 >= nseg or tb <= t0s[seg] + durs[seg]
+    t_next, t_end = _bounds(seg, t0s, durs)
+    return seg, t_next, t_end
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -99,20 +127,51 @@ def _turn_terms(tau_lo, tau_hi, rate):
 TURN_RESEED = 16
 
 
+def _exact_offsets(big_k: np.ndarray, dt: float, t0: np.ndarray) -> np.ndarray:
+    """``big_k dt - t0`` exactly rounded, for whole numbers ``big_k`` (floats) nearest ``t0 / dt``
+    (arrays): the product's rounding error from Dekker's exact product (Veltkamp's split), the
+    difference ``fl(big_k dt) - t0`` exact by Sterbenz's lemma (the two within a factor 2), so one
+    rounding of the exact sum; where the lemma's condition fails, exact rationals decide. The
+    numbers of ``float(Fraction(K) * Fraction(dt) - Fraction(t0))``, some 100 times faster."""
+    big_k = np.asarray(big_k, dtype=float)
+    t0 = np.asarray(t0, dtype=float)
+    p = big_k * dt
+    split = 134217729.0                                  # 2^27 + 1
+    c = split * big_k
+    kh = c - (c - big_k)
+    kl = big_k - kh
+    c = split * dt
+    dh = c - (c - dt)
+    dl = dt - dh
+    err = ((kh * dh - p) + kh * dl + kl * dh) + kl * dl   # exactly big_k dt - p
+    e = (p - t0) + err
+    ok = (p == 0.0) | ((0.5 * t0 <= p) & (p <= 2.0 * t0))
+    if not ok.all():
+        from fractions import Fraction
+
+        for i in np.flatnonzero(~ok):
+            e[i] = float(Fraction(float(big_k[i])) * Fraction(dt) - Fraction(float(t0[i])))
+    return e
+
+
 def _turn_tables(timeline: Timeline, dt: float) -> np.ndarray:
     """Per segment, for the recurrence of :func:`_turn_phase`: (2 sin(r dt / 2) / r, cos(r dt),
     sin(r dt), cos(r dt / 2), sin(r dt / 2), K, e) with K the sample nearest the segment's
-    start and e = K dt - t0 exactly rounded (the first five 0 for a stop), so that a time
-    k dt - t0 in the segment is (k - K) dt + e, small numbers that lose no digits late in a run."""
-    from fractions import Fraction
-
+    start and e = K dt - t0 exactly rounded (:func:`_exact_offsets`; the first five 0 for a
+    stop), so that a time k dt - t0 in the segment is (k - K) dt + e, small numbers that lose no
+    digits late in a run."""
     tt = np.zeros((len(timeline), 7))
-    for i, (t0, r) in enumerate(zip(timeline.t0.tolist(), timeline.rate.tolist())):
-        big_k = round(t0 / dt)
-        tt[i, 5:] = big_k, float(Fraction(big_k) * Fraction(dt) - Fraction(t0))
+    t0 = np.asarray(timeline.t0, dtype=float)
+    tt[:, 5] = [round(t) for t in (t0 / dt).tolist()]
+    tt[:, 6] = _exact_offsets(tt[:, 5], dt, t0)
+    rows = {}
+    for i, r in enumerate(timeline.rate.tolist()):
         if r != 0.0:
-            d = r * dt
-            tt[i, :5] = 2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d), math.sin(0.5 * d)
+            if r not in rows:                            # a scheme turns at few rates
+                d = r * dt
+                rows[r] = (2.0 * math.sin(0.5 * d) / r, math.cos(d), math.sin(d), math.cos(0.5 * d),
+                           math.sin(0.5 * d))
+            tt[i, :5] = rows[r]
     return tt
 
 
@@ -148,17 +207,20 @@ def _turn_linear(coef, gim, tt, dt, gm, bg, sm_b, am, ba, q_seg, q_nb, axes):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _turn_phase(k, seg, rate, dt, tt, st, ist):
+def _turn_phase(k, seg, rate, dt, c1, s1, c2, s2, big_k, eps, pcm, psm, pce, pse, pk, pseg):
     """(cos, sin) of the turn angle at the middle of sample k, which lies wholly inside turning
     segment ``seg``, and of half the angle at its end: seeded from libm at the segment's first
     such sample and at every TURN_RESEED-th sample of the run, else advanced from sample k - 1
-    by the angle-addition recurrence, kept on the unit circle (state ``st`` = the last four numbers, ``ist`` = (their
-    sample, segment)). The numbers depend only on k, never on the steps or the threads."""
-    if ist[0] == k - 1 and ist[1] == seg and k % TURN_RESEED != 0:
-        cm = st[0] * tt[seg, 1] - st[1] * tt[seg, 2]
-        sm = st[1] * tt[seg, 1] + st[0] * tt[seg, 2]
-        ce = st[2] * tt[seg, 3] - st[3] * tt[seg, 4]
-        se = st[3] * tt[seg, 3] + st[2] * tt[seg, 4]
+    by the angle-addition recurrence, kept on the unit circle. ``c1`` .. ``eps``: the segment's
+    row ``tt[seg, 1:7]`` of :func:`_turn_tables`; (``pcm``, ``psm``, ``pce``, ``pse``) the
+    numbers returned for sample ``pk`` of segment ``pseg`` (the lane's carried state). The
+    numbers depend only on k, never on the steps or the threads. Numbers only, no arrays (an
+    array argument costs reference counting every sample)."""
+    if pk == k - 1 and pseg == seg and k % TURN_RESEED != 0:
+        cm = pcm * c1 - psm * s1
+        sm = psm * c1 + pcm * s1
+        ce = pce * c2 - pse * s2
+        se = pse * c2 + pce * s2
         # back onto the unit circle (first order: the pairs drift by ulps a step)
         f = 1.5 - 0.5 * (cm * cm + sm * sm)
         cm *= f
@@ -167,19 +229,13 @@ def _turn_phase(k, seg, rate, dt, tt, st, ist):
         ce *= f
         se *= f
     else:
-        kr = k - tt[seg, 5]
-        mid = rate * ((kr + 0.5) * dt + tt[seg, 6])
-        half = 0.5 * rate * ((kr + 1.0) * dt + tt[seg, 6])
+        kr = k - big_k
+        mid = rate * ((kr + 0.5) * dt + eps)
+        half = 0.5 * rate * ((kr + 1.0) * dt + eps)
         cm = math.cos(mid)
         sm = math.sin(mid)
         ce = math.cos(half)
         se = math.sin(half)
-    st[0] = cm
-    st[1] = sm
-    st[2] = ce
-    st[3] = se
-    ist[0] = k
-    ist[1] = seg
     return cm, sm, ce, se
 
 
@@ -235,7 +291,8 @@ def _span_integrals(seg, k, dt, t0s, durs, rates, coef, gim, tt, integ):
 
 @numba.njit(cache=True, nogil=True)
 def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
-               decay, tau_c, rng, sg, tt, lin, phase, iphase, dth_out, q_out, seg_state):
+               decay, tau_c, rng, sg, tt, lin, phase, iphase, dth_out, q_out, seg_state, pre, pcov, pcoef,
+               gains):
     """The gyro lane's ideal part, samples k0 .. k0+m-1: angle increments (closed form of the
     segment coefficients ``coef``, see :func:`_segment_coefficients`, rows 0 (Earth rate),
     2 (field), 3 (gravity direction) and the gimbal rate ``gim``) with the deterministic errors
@@ -251,6 +308,14 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     ``iphase`` carried) and the segment's linear forms ``lin`` (:func:`_turn_linear`); a
     sample across a segment boundary is integrated piece by piece (:func:`_span_integrals`)."""
     seg = seg_state[0]
+    t_next, t_end = _bounds(seg, t0s, durs)
+    # ``pre``: the triad's innovations recursion (rins_cal.processes.innovation_step) advanced
+    # here, its gains and sqrt(S) into ``gains`` for triad_kernel_gains: its latency-bound chain
+    # runs beside this lane's arithmetic
+    c00, c01, c11 = pcov[0], pcov[1], pcov[2]
+    cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr = (pcoef[2], pcoef[3], pcoef[4], pcoef[5], pcoef[6], pcoef[7],
+                                                   pcoef[8], pcoef[9], pcoef[10])
+    pcm, psm, pce, pse, pk, pseg = phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1]
     integ = np.zeros((4, 3))
     tmp = np.zeros(3)
     pre_th = np.zeros(3)
@@ -262,10 +327,20 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
     cached = -1
     g0, g1, g2 = tau_state[0], tau_state[1], tau_state[2]
     ch = shh = 0.0
+    zb = np.zeros(3 * DRAW_BLOCK)
     for j in range(m):
         k = k0 + j
+        # the white noise drawn a block at a time in stream order (3 a sample): no generator
+        # call on the per-sample path (it would spill the carried numbers)
+        iz = 3 * (j % DRAW_BLOCK)
+        if sg > 0.0 and iz == 0:
+            draw_block(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
         seg_before = seg
-        ta, tb, seg, whole = _interval(seg, k, dt, t0s, durs)
+        ta = k * dt
+        tb = (k + 1) * dt
+        if ta >= t_next:
+            seg, t_next, t_end = _advance(seg, ta, t0s, durs)
+        whole = tb <= t_end
         stop = rates[seg] == 0.0 and whole
         inside = rates[seg] != 0.0 and whole
         if stop:
@@ -305,7 +380,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 for c in range(3):
                     tmp[c] = i3[c]
             for c in range(3):
-                ng = rng.standard_normal() * sg if sg > 0.0 else 0.0
+                ng = zb[iz + c] * sg if sg > 0.0 else 0.0
                 xv[c] = pre_th[c] + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2] + ng
             for c in range(4):
                 qv[c] = q_stop[c]
@@ -313,7 +388,9 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             # wholly inside a turn: every term is linear in (cos, sin) of the turn angle at the
             # middle of the interval (Int cos dt = cos(mid) 2 sin(r dt / 2) / r), the attitude in
             # those of the half angle at its end; the segment's vectors lin[seg] (_turn_linear)
-            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
+            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt[seg, 1], tt[seg, 2], tt[seg, 3], tt[seg, 4],
+                                         tt[seg, 5], tt[seg, 6], pcm, psm, pce, pse, pk, pseg)
+            pcm, psm, pce, pse, pk, pseg = cm, sm, ce, se, k, seg
             if tau_c > 0.0:
                 u = lin[seg, 9] + cm * lin[seg, 12] + sm * lin[seg, 15]
                 tmp[0] = u * dt + (g0 - u) * (1.0 - decay) * tau_c
@@ -330,11 +407,12 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             for c in range(3):
                 xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
                          + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                         + (rng.standard_normal() * sg if sg > 0.0 else 0.0))
+                         + (zb[iz + c] * sg if sg > 0.0 else 0.0))
             for c in range(4):
                 qv[c] = ce * lin[seg, 18 + c] + se * lin[seg, 22 + c]
         else:
             seg, gim0, gim1, gim2 = _span_integrals(seg_before, k, dt, t0s, durs, rates, coef, gim, tt, integ)
+            t_next, t_end = _bounds(seg, t0s, durs)
             if rates[seg] != 0.0:
                 half = 0.5 * rates[seg] * ((k + 1 - tt[seg, 5]) * dt + tt[seg, 6])
                 ch = math.cos(half)
@@ -361,7 +439,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
                 xv[c] = (gm[c, 0] * w0 + gm[c, 1] * w1 + gm[c, 2] * w2 + bg[c] * dt
                          + sm_b[c, 0] * integ[2, 0] + sm_b[c, 1] * integ[2, 1] + sm_b[c, 2] * integ[2, 2]
                          + gth[c, 0] * tmp[0] + gth[c, 1] * tmp[1] + gth[c, 2] * tmp[2]
-                         + (rng.standard_normal() * sg if sg > 0.0 else 0.0))
+                         + (zb[iz + c] * sg if sg > 0.0 else 0.0))
             # attitude at the end of the interval: q_ns = q_nb * q(a, theta) * q_bs0
             qb0 = q_seg[seg, 0]
             qb1 = q_seg[seg, 1]
@@ -388,25 +466,49 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
             dth_out[j, c] = xv[c]
         for c in range(4):
             q_out[j, c] = qv[c]
+        if pre:
+            c00, c01, c11, gk0, gk1, gss = innovation_step(c00, c01, c11, cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr)
+            gains[j, 0] = gk0
+            gains[j, 1] = gk1
+            gains[j, 2] = gss
     seg_state[0] = seg
+    phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
+    if pre:
+        pcov[0], pcov[1], pcov[2] = c00, c01, c11
     tau_state[0], tau_state[1], tau_state[2] = g0, g1, g2
 
 
 @numba.njit(cache=True, nogil=True)
 def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
-                seg_turn, dv_out, lab_out, turn_out, seg_state):
+                seg_turn, dv_out, lab_out, turn_out, seg_state, pre, pcov, pcoef, gains):
     """The accelerometer lane's ideal part, beside :func:`_gyro_lane`: velocity increments
     (row 1 of ``coef``, the specific force) with the deterministic errors, plus the white noise
     ``sa``; and each interval's stop label and turn number."""
     seg = seg_state[0]
+    t_next, t_end = _bounds(seg, t0s, durs)
+    # ``pre``: the triad's innovations recursion (rins_cal.processes.innovation_step) advanced
+    # here, its gains and sqrt(S) into ``gains`` for triad_kernel_gains: its latency-bound chain
+    # runs beside this lane's arithmetic
+    c00, c01, c11 = pcov[0], pcov[1], pcov[2]
+    cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr = (pcoef[2], pcoef[3], pcoef[4], pcoef[5], pcoef[6], pcoef[7],
+                                                   pcoef[8], pcoef[9], pcoef[10])
+    pcm, psm, pce, pse, pk, pseg = phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1]
     pre_dv = np.zeros(3)
     xv = np.zeros(3)
     integ = np.zeros((4, 3))
     cached = -1
+    zb = np.zeros(3 * DRAW_BLOCK)
     for j in range(m):
         k = k0 + j
+        iz = 3 * (j % DRAW_BLOCK)
+        if sa > 0.0 and iz == 0:
+            draw_block(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
         seg_before = seg
-        ta, tb, seg, whole = _interval(seg, k, dt, t0s, durs)
+        ta = k * dt
+        tb = (k + 1) * dt
+        if ta >= t_next:
+            seg, t_next, t_end = _advance(seg, ta, t0s, durs)
+        whole = tb <= t_end
         seg_start = seg          # the segment the interval starts in
         if rates[seg] == 0.0 and whole:
             if cached != seg:
@@ -417,27 +519,30 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
                 for c in range(3):
                     pre_dv[c] = am[c, 0] * f0 + am[c, 1] * f1 + am[c, 2] * f2 + ba[c] * dt
             for c in range(3):
-                na = rng.standard_normal() * sa if sa > 0.0 else 0.0
+                na = zb[iz + c] * sa if sa > 0.0 else 0.0
                 xv[c] = pre_dv[c] + na
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         elif rates[seg] != 0.0 and whole:
             # wholly inside a turn: the gyro lane's recurrence, the same numbers; the segment's
             # vectors lin[seg] (_turn_linear)
-            cm, sm, _, _ = _turn_phase(k, seg, rates[seg], dt, tt, phase, iphase)
+            cm, sm, ce, se = _turn_phase(k, seg, rates[seg], dt, tt[seg, 1], tt[seg, 2], tt[seg, 3], tt[seg, 4],
+                                         tt[seg, 5], tt[seg, 6], pcm, psm, pce, pse, pk, pseg)
+            pcm, psm, pce, pse, pk, pseg = cm, sm, ce, se, k, seg
             for c in range(3):
                 xv[c] = (lin[seg, c] + cm * lin[seg, 3 + c] + sm * lin[seg, 6 + c]
-                         + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + (zb[iz + c] * sa if sa > 0.0 else 0.0))
             lab = seg_labels[seg]
             trn = seg_turn[seg]
         else:
             seg, _, _, _ = _span_integrals(seg_before, k, dt, t0s, durs, rates, coef, gim, tt, integ)
+            t_next, t_end = _bounds(seg, t0s, durs)
             i0 = integ[1, 0]
             i1 = integ[1, 1]
             i2 = integ[1, 2]
             for c in range(3):
                 xv[c] = (am[c, 0] * i0 + am[c, 1] * i1 + am[c, 2] * i2
-                         + ba[c] * dt + (rng.standard_normal() * sa if sa > 0.0 else 0.0))
+                         + ba[c] * dt + (zb[iz + c] * sa if sa > 0.0 else 0.0))
             # an interval that spans a segment boundary belongs to no stop
             lab = seg_labels[seg] if seg == seg_start else -1
             trn = seg_turn[seg]
@@ -445,7 +550,143 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
             dv_out[j, c] = xv[c]
         lab_out[j] = lab
         turn_out[j] = trn
+        if pre:
+            c00, c01, c11, gk0, gk1, gss = innovation_step(c00, c01, c11, cph, ch0, ch1, cq0, cq1, ca0, ca1, caq, crr)
+            gains[j, 0] = gk0
+            gains[j, 1] = gk1
+            gains[j, 2] = gss
     seg_state[0] = seg
+    phase[0], phase[1], phase[2], phase[3], iphase[0], iphase[1] = pcm, psm, pce, pse, pk, pseg
+    if pre:
+        pcov[0], pcov[1], pcov[2] = c00, c01, c11
+
+
+#: samples of a lane's block in :func:`_gyro_run` / :func:`_accel_run`: their ideal increments,
+#: then their processes, quantiser and time stamps or encoder, then the kept rows copied out,
+#: while the block is in the core's cache
+LANE_BLOCK = 2048
+
+
+@numba.njit(cache=True, nogil=True)
+def _kept_rows(src, dst, o, kb, drops, di):
+    """Copy the rows of a block (``src``: samples kb, kb+1, ...) that are not lost (``drops``,
+    sorted, from index ``di`` on) into ``dst`` from row ``o``; returns (next row, next drop
+    index)."""
+    nd = drops.shape[0]
+    for jj in range(src.shape[0]):
+        if di < nd and drops[di] == kb + jj:
+            di += 1
+            continue
+        dst[o] = src[jj]
+        o += 1
+    return o, di
+
+
+@numba.njit(cache=True, nogil=True)
+def _gyro_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
+              decay, tau_c, rng, sg, tt, lin, phase, iphase, seg_state, fin, targs, stamp, jitter, rng_j,
+              dth_out, q_out, t_out):
+    """The gyro lane of samples k0 .. k0+m-1 in one call, :data:`LANE_BLOCK` samples at a time:
+    :func:`_gyro_lane`'s ideal increments and attitudes, then (``fin``) the triad's noise,
+    processes and quantiser (:func:`rins_cal.processes.triad_kernel`, its arguments ``targs``
+    after the increments) and (``stamp``) the time stamps (:func:`rins_cal.timing._stamps`),
+    in place in the outputs from row ``o0`` on, or, for a block with lost samples (``drops``,
+    sorted sample numbers), through buffers whose kept rows are copied out. Returns the next
+    free row. One call for a whole run
+    costs one unboxing of each generator (some 26 us apiece), not one per step."""
+    bd = np.empty((LANE_BLOCK, 3))
+    bq = np.empty((LANE_BLOCK, 4))
+    bt = np.empty(LANE_BLOCK)
+    bg_ = np.empty((LANE_BLOCK, 3))
+    pre = fin and targs[1][1] > 0.0                # active processes: their recursion in the lane
+    nd = drops.shape[0]
+    di = np.searchsorted(drops, k0)
+    o = o0
+    for b0 in range(0, m, LANE_BLOCK):
+        mb = min(LANE_BLOCK, m - b0)
+        kb = k0 + b0
+        lost = di < nd and drops[di] < kb + mb
+        if lost:                       # through the buffers, the kept rows copied out below
+            sd, sq, st = bd[:mb], bq[:mb], bt[:mb]
+        else:                          # in place: the block's rows are its samples
+            sd, sq = dth_out[o:o + mb], q_out[o:o + mb]
+            st = t_out[o:o + mb] if stamp else bt[:mb]
+        _gyro_lane(kb, mb, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg, sm_b, gth, tau_state,
+                   decay, tau_c, rng, sg, tt, lin, phase, iphase, sd, sq, seg_state, pre, targs[2], targs[1],
+                   bg_[:mb])
+        if pre:
+            triad_kernel_gains(sd, bg_[:mb], *targs)
+        elif fin:
+            triad_kernel(sd, *targs)
+        if stamp:
+            _stamps(kb, dt, jitter, rng_j, st)
+        if not lost:
+            o += mb
+            continue
+        _kept_rows(bq[:mb], q_out, o, kb, drops, di)
+        if stamp:
+            _kept_rows(bt[:mb], t_out, o, kb, drops, di)
+        o, di = _kept_rows(bd[:mb], dth_out, o, kb, drops, di)
+    return o
+
+
+@numba.njit(cache=True, nogil=True)
+def _accel_run(k0, m, o0, drops, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase,
+               seg_labels, seg_turn, seg_state, fin, targs, dv_out, lab_out, turn_out):
+    """The accelerometer lane's counterpart of :func:`_gyro_run`: :func:`_accel_lane`, then
+    (``fin``) the triad (``targs``), block by block, the kept rows copied out from row ``o0``.
+    Returns the next free row."""
+    bv = np.empty((LANE_BLOCK, 3))
+    bl = np.empty(LANE_BLOCK, dtype=np.int8)
+    bn = np.empty(LANE_BLOCK, dtype=np.int16)
+    bg_ = np.empty((LANE_BLOCK, 3))
+    pre = fin and targs[1][1] > 0.0
+    nd = drops.shape[0]
+    di = np.searchsorted(drops, k0)
+    o = o0
+    for b0 in range(0, m, LANE_BLOCK):
+        mb = min(LANE_BLOCK, m - b0)
+        kb = k0 + b0
+        lost = di < nd and drops[di] < kb + mb
+        if lost:
+            sv, sl, sn = bv[:mb], bl[:mb], bn[:mb]
+        else:
+            sv, sl, sn = dv_out[o:o + mb], lab_out[o:o + mb], turn_out[o:o + mb]
+        _accel_lane(kb, mb, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin, phase, iphase, seg_labels,
+                    seg_turn, sv, sl, sn, seg_state, pre, targs[2], targs[1], bg_[:mb])
+        if pre:
+            triad_kernel_gains(sv, bg_[:mb], *targs)
+        elif fin:
+            triad_kernel(sv, *targs)
+        if not lost:
+            o += mb
+            continue
+        _kept_rows(bl[:mb], lab_out, o, kb, drops, di)
+        _kept_rows(bn[:mb], turn_out, o, kb, drops, di)
+        o, di = _kept_rows(bv[:mb], dv_out, o, kb, drops, di)
+    return o
+
+
+@numba.njit(cache=True, nogil=True)
+def _encoder_run(k0, m, o0, drops, eargs, enc_state, enc_out):
+    """The encoder channel of samples k0 .. k0+m-1 (:func:`rins_cal.turntable.encoder_kernel`,
+    its arguments ``eargs`` before the output, state ``enc_state`` carried) block by block, the
+    kept rows copied out from row ``o0``. Returns the next free row. A chain of its own
+    (:class:`_Chains`), so that either thread can take its steps."""
+    be = np.empty((LANE_BLOCK, 2))
+    nd = drops.shape[0]
+    di = np.searchsorted(drops, k0)
+    o = o0
+    for b0 in range(0, m, LANE_BLOCK):
+        mb = min(LANE_BLOCK, m - b0)
+        kb = k0 + b0
+        if not (di < nd and drops[di] < kb + mb):
+            encoder_kernel(kb, *eargs, enc_out[o:o + mb], enc_state)
+            o += mb
+            continue
+        encoder_kernel(kb, *eargs, be[:mb], enc_state)
+        o, di = _kept_rows(be[:mb], enc_out, o, kb, drops, di)
+    return o
 
 
 def _close_gaps(arrays, o0: int, k0: int, m: int, drops: np.ndarray) -> None:
@@ -541,6 +782,57 @@ def _scheme_timeline(scheme, duration: float, turntable) -> Timeline:
         return _cached_timeline(scheme, float(duration), turntable)
     except TypeError:                   # an unhashable scheme or turntable: build it each time
         return scheme.timeline(duration, turntable=turntable)
+
+
+class _Chains:
+    """Chains of steps shared by the threads: ``chains`` maps a name to ``fn(k0, m)``, which must
+    see its chain's steps in order (its streams and carried state), one at a time; the chains
+    are independent. Each thread calls :meth:`work`: it takes the next step of the free chain
+    with the most work left (``cost`` per sample), runs it, and so on until every step is
+    handed out; with nothing free it waits for a step to end. The data cannot depend on which
+    thread runs what; a thread without a core simply runs fewer steps."""
+
+    def __init__(self, chains: dict, n: int, step: int, cost: dict):
+        self.chains, self.n, self.step, self.cost = chains, n, step, cost
+        self.next = dict.fromkeys(chains, 0)
+        self.done = dict.fromkeys(chains, 0)
+        self.busy: set = set()
+        self.error: BaseException | None = None
+        self.cond = threading.Condition()
+
+    def work(self, progress=None):
+        """Run steps until none is left to hand out; ``progress(done, n)`` after each of this
+        thread's steps (done: the samples every chain has finished)."""
+        while True:
+            with self.cond:
+                while True:
+                    if self.error is not None:
+                        return
+                    free = [c for c in self.chains if c not in self.busy and self.next[c] < self.n]
+                    if free:
+                        break
+                    if all(k >= self.n for k in self.next.values()):
+                        return
+                    self.cond.wait()
+                c = max(free, key=lambda c: (self.n - self.next[c]) * self.cost.get(c, 1.0))
+                k0 = self.next[c]
+                m = min(self.step, self.n - k0)
+                self.next[c] = k0 + m
+                self.busy.add(c)
+            try:
+                self.chains[c](k0, m)
+            except BaseException as exc:
+                with self.cond:
+                    self.error = exc
+                    self.cond.notify_all()
+                raise
+            with self.cond:
+                self.busy.discard(c)
+                self.done[c] = k0 + m
+                self.cond.notify_all()
+                done = min(self.done.values())
+            if progress is not None and 0 < done < self.n:
+                progress(done, self.n)
 
 
 class _SerialPool:
@@ -846,47 +1138,87 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         phase_g, phase_a = np.zeros(4), np.zeros(4)
         iphase_g, iphase_a = np.full(2, -2, dtype=np.int64), np.full(2, -2, dtype=np.int64)
 
-        def gyro_lane(k0, m):
-            o0 = k0 - int(np.searchsorted(drops, k0))
-            sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
-            _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
-                       gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
-                       lin_g, phase_g, iphase_g, sd, sq, seg_state)
-            if paper is not None:
-                sd += paper.increments(sq)
-            if tg.finishes:
-                triad_kernel(sd, *tg.kernel_args)
-            if t_stamp is not None:              # here, not in the accelerometer lane: the lanes' loads balance
-                _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[o0:o0 + m])
-            _close_gaps([a for a in (dth, q, t_stamp) if a is not None], o0, k0, m, drops)
+        if paper is None:
+            # three chains of steps (the gyro run: ideal part, triad, stamps; the accelerometer run;
+            # the encoder), each run in order by whichever thread is free (_Chains): every stream
+            # is drawn in order, and a thread the machine does not give a core leaves its work to
+            # the other instead of holding it up
+            step = SCHED_STEP if progress is None else min(SCHED_STEP, PROGRESS_STEP)
+            t_out = t_stamp if t_stamp is not None else np.zeros(1)
+            jit, rng_j = (timing.jitter, tstate.rng_jitter) if t_stamp is not None else (0.0, rng_g)
+            rows = {"g": 0, "a": 0, "e": 0}
 
-        def accel_lane(k0, m):
-            o0 = k0 - int(np.searchsorted(drops, k0))
-            rows = slice(o0, o0 + m)
-            _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, am, errors.accel_bias,
-                        rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows], turn[rows],
-                        seg_a)
-            if ta_.finishes:
-                triad_kernel(dvo[rows], *ta_.kernel_args)
+            def gyro_lane(k0, m):
+                rows["g"] = _gyro_run(k0, m, rows["g"], drops, dt, timeline.t0, timeline.duration, timeline.rate,
+                                      coef, gim, q_seg, q_nb, axes, gm, errors.gyro_bias, errors.magnetic, g_th,
+                                      tau_state, decay, tau_c, rng_g, sg, tt, lin_g, phase_g, iphase_g, seg_state,
+                                      tg.finishes, tg.kernel_args, t_stamp is not None, jit, rng_j, dth, q, t_out)
+
+            def accel_lane(k0, m):
+                rows["a"] = _accel_run(k0, m, rows["a"], drops, dt, timeline.t0, timeline.duration, timeline.rate,
+                                       coef, gim, am, errors.accel_bias, rng_a, sa, tt, lin_a, phase_a, iphase_a,
+                                       seg_labels, seg_turn, seg_a, ta_.finishes, ta_.kernel_args, dvo, lab, turn)
+
+            def encoder_step(k0, m):
+                rows["e"] = _encoder_run(k0, m, rows["e"], drops, enc_args, enc_state, encoder)
+
+            chains = {"g": gyro_lane, "a": accel_lane}
             if encoder is not None:
-                encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
-            _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
+                chains["e"] = encoder_step
+        else:
+            # the paper's thermal reading adds its numpy term between the ideal part and the triad:
+            # the steps in Python (its cumulative sums step by step, as before)
+            no_gains = np.zeros((1, 3))
+            def gyro_lane(k0, m):
+                o0 = k0 - int(np.searchsorted(drops, k0))
+                sd, sq = dth[o0:o0 + m], q[o0:o0 + m]
+                _gyro_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, q_seg, q_nb, axes,
+                           gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, rng_g, sg, tt,
+                           lin_g, phase_g, iphase_g, sd, sq, seg_state, False, tg.state.cov, tg.coef, no_gains)
+                sd += paper.increments(sq)
+                if tg.finishes:
+                    triad_kernel(sd, *tg.kernel_args)
+                if t_stamp is not None:              # here, not in the accelerometer lane: the lanes' loads balance
+                    _stamps(k0, dt, timing.jitter, tstate.rng_jitter, t_stamp[o0:o0 + m])
+                _close_gaps([a for a in (dth, q, t_stamp) if a is not None], o0, k0, m, drops)
 
-        def accel_all():
-            for k0 in range(0, n, step):
-                accel_lane(k0, min(step, n - k0))
+            def accel_lane(k0, m):
+                o0 = k0 - int(np.searchsorted(drops, k0))
+                rows = slice(o0, o0 + m)
+                _accel_lane(k0, m, dt, timeline.t0, timeline.duration, timeline.rate, coef, gim, am, errors.accel_bias,
+                            rng_a, sa, tt, lin_a, phase_a, iphase_a, seg_labels, seg_turn, dvo[rows], lab[rows],
+                            turn[rows], seg_a, False, ta_.state.cov, ta_.coef, no_gains)
+                if ta_.finishes:
+                    triad_kernel(dvo[rows], *ta_.kernel_args)
+                if encoder is not None:
+                    encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
+                _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
 
         pool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
-        side = pool.submit(accel_all) if pool is not None else None
-        for k0 in range(0, n, step):
-            m = min(step, n - k0)
-            gyro_lane(k0, m)
-            if side is None:
-                accel_lane(k0, m)
-            if progress is not None and k0 > 0:
-                progress(k0, n)
-        if side is not None:
-            side.result()
+        if paper is None:
+            sched = _Chains(chains, n, step, CHAIN_COST)
+            side = pool.submit(sched.work) if pool is not None else None
+            try:
+                sched.work(progress)
+            finally:
+                if side is not None:
+                    side.result()
+        else:
+            def accel_all():
+                for k0 in range(0, n, step):
+                    accel_lane(k0, min(step, n - k0))
+
+            side = pool.submit(accel_all) if pool is not None else None
+            for k0 in range(0, n, step):
+                m = min(step, n - k0)
+                gyro_lane(k0, m)
+                if side is None:
+                    accel_lane(k0, m)
+                if progress is not None and k0 > 0:
+                    progress(k0, n)
+            if side is not None:
+                side.result()
+        if pool is not None:
             pool.shutdown()
         if lost:
             dth, dvo, q, lab, turn, t_stamp = (a[:n_out] for a in (dth, dvo, q, lab, turn, t_stamp))

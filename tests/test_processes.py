@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rins_cal import units
-from rins_cal.processes import (TriadProcess, _gm_residual_factor, gauss_markov_coefficients, quantise,
+from rins_cal.processes import (TriadProcess, _count, _gm_residual_factor, gauss_markov_coefficients, quantise,
                                 quantise_dithered, rrw_coefficients)
 from rins_cal.scenario import load_scenario
 from rins_cal.scheme import NO_ROTATION
@@ -35,6 +35,46 @@ def _ideal(scenario, duration):
 
 
 # ------------------------------------------------------------------ exact discretisation
+
+def _count_by_division(acc, q):
+    """The counter's answer as the division gives it (the former _count), in plain Python."""
+    if 0.0 < acc < q:
+        return 0.0, acc
+    count = math.floor(acc / q)
+    r = acc - count * q
+    if r < 0.0:
+        count -= 1
+        r = acc - count * q
+    elif r >= q:
+        count += 1
+        r = acc - count * q
+    return float(count), r
+
+
+@pytest.mark.parametrize("q", [1e-5, 1.5 * units.ARCSEC, 0.1, 3.0])
+def test_count_by_the_inverse_is_the_divisions_count_bit_for_bit(q):
+    """_count takes the whole quanta from acc * (1/q) and falls back on the division within a
+    few ulps of a multiple of q: the same (count, remainder) as the division, bit for bit, also
+    for accumulators placed on, and a few ulps either side of, a multiple of q (where the two
+    products differ)."""
+    rng = np.random.default_rng(8)
+    mult = np.concatenate([rng.integers(1, 20000, 3000) * rng.choice([-1, 1], 3000),
+                           [0, 1, -1, 2, 9999, 2 ** 20]]).astype(float)
+    acc = [float(a) for a in mult * q]
+    for a in acc[:-6] + [q, -q, 9999 * q]:             # not about 0: the denormals' remainders are no one's
+        up = dn = a
+        for _ in range(4):
+            up, dn = np.nextafter(up, np.inf), np.nextafter(dn, -np.inf)
+            acc += [float(up), float(dn)]
+    acc += list(rng.uniform(-2e4 * q, 2e4 * q, 3000)) + [0.0, -0.0, 0.5 * q, q, -q]
+    iq = 1.0 / q
+    got = [_count(a, q, iq) for a in acc]
+    want = [_count_by_division(a, q) for a in acc]
+    bad = [(a, g, w) for a, g, w in zip(acc, got, want)
+           if (g[0], g[1]) != w or math.copysign(1, g[1]) != math.copysign(1, w[1])]
+    assert not bad, bad[:5]
+    assert all(0.0 <= g[1] < q for g in got)
+
 
 @pytest.mark.parametrize("x", [1e-7, 1e-5, 1e-3, 0.05, 0.5, 3.0, 40.0])
 def test_gauss_markov_step_reproduces_the_exact_integral_variance(x):
@@ -388,3 +428,38 @@ def test_dithered_quantiser_agrees_with_the_linear_engine_at_100_hz():
     assert abs(r["z"]) < 3.0 and abs(r["z_raw"]) < 3.0, r
     r = _quantiser_agreement("dithered", 200, 2.0, 10.0)
     assert abs(r["z"]) < 3.0 and abs(r["z_raw"]) < 3.0, r
+
+
+@pytest.mark.parametrize("quantum, dithered", [(0.0, False), (1e-5, False), (1e-5, True)])
+def test_triad_kernel_with_given_gains_is_the_triad_kernel(quantum, dithered):
+    """The lanes run the innovations recursion themselves and hand its gains to
+    triad_kernel_gains: with the gains of innovation_step the same numbers as triad_kernel,
+    the carried state (covariance included) the same after."""
+    from rins_cal.processes import ProcessState, innovation_step, triad_kernel, triad_kernel_gains
+
+    h = 0.01
+    proc = TriadProcess.of(1e-5, 30.0, 1e-7, quantum, h)
+    coef = proc.innovations(1e-4)
+    x = np.random.default_rng(3).normal(0.098, 1e-3, (5000, 3))
+
+    def state():
+        st = ProcessState()
+        st.xhat[:, 0] = [1e-5, -2e-5, 3e-6]
+        st.remainder = np.array([0.2, 0.5, 0.9]) * quantum
+        return st
+
+    a, b = x.copy(), x.copy()
+    sa, sb = state(), state()
+    ra = (np.random.default_rng(11), np.random.default_rng(12))
+    rb = (np.random.default_rng(11), np.random.default_rng(12))
+    triad_kernel(a, ra[0], coef, sa.cov, sa.xhat, quantum, dithered, sa.remainder, sa.dither, ra[1])
+    gains = np.empty((len(x), 3))
+    p = (0.0, 0.0, 0.0)
+    for j in range(len(x)):
+        *p, k0, k1, ss = innovation_step(*p, *coef[2:])
+        gains[j] = k0, k1, ss
+    sb.cov[:] = p
+    triad_kernel_gains(b, gains, rb[0], coef, sb.cov, sb.xhat, quantum, dithered, sb.remainder, sb.dither, rb[1])
+    assert np.array_equal(a, b)
+    for k in ("cov", "xhat", "remainder", "dither"):
+        assert np.array_equal(getattr(sa, k), getattr(sb, k)), k
