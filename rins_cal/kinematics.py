@@ -40,24 +40,26 @@ on the base motion only, and are entire functions of time whose spectrum is the 
 frequencies and their combinations: on blocks of S samples (aligned to the run, not to the
 chunks) the exact physics above is evaluated at N Chebyshev points of the second kind
 (:func:`_cheb_block`, the channels by the block phasors below), and a sample's integrals and
-end attitude come from the degree N-1 interpolant. Inside a stop or a constant-rate turn the
+end attitude come from the degree N-1 interpolant. Inside a stop, a constant-rate turn or one
+phase of a ramped turn (the gimbal angle a cubic in t there, continued over the block) the
 whole integrand in s (the gimbal applied at the N points, :func:`_to_s_frame`) is interpolated:
 the block's integrals and attitudes are fixed linear maps of the node values (the integrals of
 the Lagrange basis over each sample, its values at each sample end), taken in mirror pairs
 (sample r and S-1-r: the node values folded into even and odd parts about the block's centre,
 :func:`_fold`, half the multiplications; four BLAS products of the same shapes every block),
-the samples of a block written in one run; the samples a segment or phase boundary cuts and
-those of a ramped turn
-are the direct kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
-and degree are chosen from the motion's amplitudes and frequencies (and the gimbal's rate) by
-an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's theorem on
-the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too fast for it
+the samples of a block written in one run; the samples a segment or phase boundary cuts (and
+the last of each ramp, whose end attitude is the commanded one exactly) are the direct
+kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block and degree
+are chosen from the motion's amplitudes and frequencies (and the gimbal's rate, or its ramps'
+phases) by an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's
+theorem on the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too fast for it
 at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.12 points a
 sample instead of 4.3 (moored-5deg-8s at 100 Hz: 23 points a block of 200 samples); against
 the direct kernel 1e-15 of the integrals' size in the stops,
 1e-14 in the turns 300 s into a run (the two paths' roundings of the time in the turn angle:
-they grow as ulp(t), 5e-13 at 8 h, alike in both), the attitudes to 1e-14
-(``tests/test_moored.py``).
+they grow as ulp(t), 5e-13 at 8 h, alike in both; in a ramp the gimbal's rate carries ulp(t)
+times the angular acceleration too), the attitudes to 1e-14 (``tests/test_moored.py``,
+``tests/test_turntable.py``).
 
 A static base (and ``method="direct"``) takes :func:`quadrature_kernel`: one pass a
 sample, the base state at each node by block phasors (no sine per sinusoid and node), its
@@ -72,8 +74,10 @@ not depend on the number of threads (numba's ``prange`` would do the same but tr
 compile time). In the hot loop no array is rebound or passed through a branchy inline
 helper: numba's reference counts then stay out of it (atomic operations on arrays both
 threads share cost more than the arithmetic). The large helpers (:func:`_channels`, the
-channel-to-state formulas, :func:`_vectors_of`) are called, not inlined: the kernel then
-compiles in about 30 s CPU instead of 45 (cold cache), for the same numbers.
+channel-to-state formulas, :func:`_vectors_of`) are inlined into the one-pass and the block
+kernels (a call passing arrays costs atomic reference counts on each: in the direct kernel
+0.3 us a sample, a fifth of it), for the same numbers (bit-identical); the kernels compile
+in about 45 s CPU on a cold cache instead of 30.
 """
 from __future__ import annotations
 
@@ -850,14 +854,14 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                 P[i, 0] = anchors[bb, i, 0] * steps[r, i, 0] - anchors[bb, i, 1] * steps[r, i, 1]
                 P[i, 1] = anchors[bb, i, 0] * steps[r, i, 1] + anchors[bb, i, 1] * steps[r, i, 0]
             # the base attitude at the sample end first: its angles are the nodes' reference
-            _channels(P, ch, 0, dt, False, True, steps, offsets, camp, comega, cstart, cdrift, tb, 3)
+            _channels_inl(P, ch, 0, dt, False, True, steps, offsets, camp, comega, cstart, cdrift, tb, 3)
             ye0 = ch[0, 0]; ye1 = ch[1, 0]; ye2 = ch[2, 0]
             for c in range(3):
                 sce[c, 0], sce[c, 1] = _sincos(ch[c, 0])
             if bkind == 1:
-                _moored_from_channels(ch, sce, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
+                _moored_inl(ch, sce, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
             else:
-                _wobble_from_channels(ch, sce, mean, 0, smat, sw, sdw)
+                _wobble_inl(ch, sce, mean, 0, smat, sw, sdw)
             _quat(smat, 0, qe, 0)
             qn0 = qe[0, 0]; qn1 = qe[0, 1]; qn2 = qe[0, 2]; qn3 = qe[0, 3]
         for v in range(4):
@@ -912,15 +916,15 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                         tq = mid + gl_x[qq] * half
                         wq = gl_w[qq] * half
                         if bkind > 0:
-                            _channels(P, ch, qq, tq - ta, whole, False, steps, offsets, camp, comega, cstart, cdrift,
+                            _channels_inl(P, ch, qq, tq - ta, whole, False, steps, offsets, camp, comega, cstart, cdrift,
                                       tq, nch)
                             sc[0, 0], sc[0, 1] = _sincos_near(ch[0, 0], sce[0, 0], sce[0, 1], ch[0, 0] - ye0)
                             sc[1, 0], sc[1, 1] = _sincos_near(ch[1, 0], sce[1, 0], sce[1, 1], ch[1, 0] - ye1)
                             sc[2, 0], sc[2, 1] = _sincos_near(ch[2, 0], sce[2, 0], sce[2, 1], ch[2, 0] - ye2)
                             if bkind == 1:
-                                _moored_from_channels(ch, sc, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
+                                _moored_inl(ch, sc, mean, hm, 0, smat, sw, sdw, spos, svel, sacc)
                             else:
-                                _wobble_from_channels(ch, sc, mean, 0, smat, sw, sdw)
+                                _wobble_inl(ch, sc, mean, 0, smat, sw, sdw)
                             if centre_fixed:
                                 # no translation, no lever arm: the site's vectors turned into b
                                 for a in range(3):
@@ -929,7 +933,7 @@ def quadrature_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, 
                                             + smat[0, 2, a] * vn0[v, 2]
                                     vb[0, 0, a] += sw[0, a]
                             else:
-                                _vectors_of(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0,
+                                _vectors_inl(smat, sw, sdw, spos, svel, sacc, 0, lever, lat0, sin0, cos0, h0, m0,
                                             n0c0, field_n, vb, 0)
                         s = 0.0
                         cth = 1.0
@@ -1043,20 +1047,34 @@ def _cheb_block(kb, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega
 
 
 @numba.njit(cache=True, nogil=True)
-def _to_s_frame(t_b, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t, ph_c, prof_idx,
+def _to_s_frame(t_b, seg, ph, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t, ph_c, prof_idx,
                 prof_dur, prof_angle, X):
     """The block's node values in b (:func:`_cheb_block`) turned into the integrand in s and the
-    attitude ``q_ns``, in place, for a block inside the stop or constant-rate turn ``seg``:
+    attitude ``q_ns``, in place, for the samples of the block inside the stop or constant-rate
+    turn ``seg`` (``ph`` -1), or inside phase ``ph`` of its ramped turn (the phase's cubic
+    ``theta(t)`` continued over the whole block, also beyond the phase and the profile's end:
+    the interpolated function must be analytic; only the samples inside the phase use it):
     ``w_is_s = mat_s0b R(a, -theta) w_ib_b + mat_s0b a theta'``, ``f_s``, ``B_s`` (the coil's
     field added in b), ``u_s`` likewise, ``q_ns = q_nb q(a, theta) q_bs0`` (sign continuous)."""
     a0 = axes[seg, 0]
     a1 = axes[seg, 1]
     a2 = axes[seg, 2]
     turning = kinds[seg] != 0
+    ramped = turning and ph >= 0
+    q = max(ph, 0)
+    tq = ph_t[q]
+    c0 = ph_c[q, 0]; c1 = ph_c[q, 1]; c2 = ph_c[q, 2]; c3 = ph_c[q, 3]
+    ts = t0s[seg]
     p0 = q_bs0[seg, 0]; p1 = q_bs0[seg, 1]; p2 = q_bs0[seg, 2]; p3 = q_bs0[seg, 3]
     for k in range(cheb_tau.shape[0]):
-        th, dth = _angle(seg, -1, t_b + cheb_tau[k], t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
-                         prof_angle)
+        if ramped:
+            # _turn_angle's formulas without its clamp at the profile's end
+            x = (t_b + cheb_tau[k] - ts) - tq
+            th = c0 + x * (c1 + x * (c2 + x * c3))
+            dth = c1 + x * (2.0 * c2 + 3.0 * x * c3)
+        else:
+            th, dth = _angle(seg, -1, t_b + cheb_tau[k], t0s, kinds, rates, ph_t, ph_c, prof_idx, prof_dur,
+                             prof_angle)
         c = 1.0
         s = 0.0
         g0 = p0; g1 = p1; g2 = p2; g3 = p3
@@ -1110,7 +1128,7 @@ def _fold(Xs, XEI, XOI, XEQ, XOQ):
 def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
                 ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
                 cheb_tau, u_int, d_int, u_end, d_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0,
-                cos0, h0, m0, n0c0, field_n, integ_out, q_out, lab_out, turn_out, direct):
+                cos0, h0, m0, n0c0, field_n, integ_out, q_out, lab_out, turn_out, direct, ramps):
     """:func:`quadrature_kernel`'s results for a moored ship (``bkind`` 1) or a turntable base
     (2) from a block Chebyshev interpolant of the integrand in s and the attitude.
 
@@ -1124,8 +1142,12 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     (:func:`_fold`), a pair is ``P +- Q``, ``P = U @ even``, ``Q = D @ odd`` (``u_int``,
     ``d_int``, ``u_end``, ``d_end``: the rows of the first of each pair, transposed; half the
     multiplications of the plain products), four BLAS products of the same shapes every
-    block (``even^T @ U^T``: the long side the rows, the faster shape for BLAS). The
-    samples a segment or phase boundary cuts and those of a ramped turn are left to
+    block (``even^T @ U^T``: the long side the rows, the faster shape for BLAS). With
+    ``ramps`` True the whole samples inside one phase of a ramped turn take the interpolant
+    of the phase's own gimbal polynomial (:func:`_to_s_frame`; the plan's bound covers it,
+    :func:`chebyshev_bound`), except the sample that ends the profile (its end attitude is
+    the commanded angle exactly, the direct kernel's). The samples a segment or phase
+    boundary cuts (and, without ``ramps``, those of a ramped turn) are left to
     :func:`quadrature_kernel` (``direct[j]`` True; ``anchors`` and ``steps`` are its block
     phasors, row 0 the block of sample ``ab0 PHASOR_BLOCK``). The block and the degree are
     chosen so that the interpolant is exact to below round-off (:func:`chebyshev_plan`).
@@ -1153,16 +1175,23 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
     centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
     cur = -1
     sseg = -1
+    sph = -1
     j = 0
     while j < m:
         k = k0 + j
         while seg + 1 < nseg and t0s[seg + 1] <= k * dt:
             seg += 1
+        ph = -1
+        e_lim = 1e300
+        e_strict = False
         if not _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
-            # cut by a boundary or in a ramped turn: left to the direct kernel
-            direct[j] = True
-            j += 1
-            continue
+            ph, e_lim, e_strict = _ramp_phase(k, dt, seg, nseg, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t,
+                                              prof_dur, ramps)
+            if ph < 0:
+                # cut by a boundary (or a ramped turn without ramps): left to the direct kernel
+                direct[j] = True
+                j += 1
+                continue
         blk = k // S
         if blk != cur:
             cur = blk
@@ -1170,15 +1199,16 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
             _cheb_block(blk * S, ab0, anchors, steps, cheb_off, cheb_tau, bkind, camp, comega, cstart, cdrift,
                         mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0, P, ch, sc,
                         smat, sw, sdw, spos, svel, sacc, vb, qe, X)
-        if sseg != seg:
-            # the integrand in s of this segment over the block (a turn's angle rate x t
-            # continued beyond the segment), the block's integrals and end attitudes at once
-            # (BLAS: the same shapes every block and segment, so the same bits for any chunking)
+        if sseg != seg or sph != ph:
+            # the integrand in s of this segment (or phase) over the block (a turn's angle rate x t,
+            # or the phase's cubic, continued beyond it), the block's integrals and end attitudes at
+            # once (BLAS: the same shapes every block and segment, so the same bits for any chunking)
             sseg = seg
+            sph = ph
             for kk in range(nn):
                 for c in range(16):
                     Xs[kk, c] = X[kk, c]
-            _to_s_frame(blk * S * dt, seg, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
+            _to_s_frame(blk * S * dt, seg, ph, cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
                         ph_c, prof_idx, prof_dur, prof_angle, Xs)
             _fold(Xs, XEI, XOI, XEQ, XOQ)
             np.dot(XEI, u_int, PI)
@@ -1198,6 +1228,8 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
         while r < r1:
             kk = blk * S + r
             if r > r0 and not (kk * dt < t_next and (last or (kk + 1) * dt <= s_end)):
+                break
+            if r > r0 and ph >= 0 and ((kk + 1) * dt > e_lim or (e_strict and (kk + 1) * dt >= e_lim)):
                 break
             i = r
             sg = 1.0
@@ -1237,6 +1269,32 @@ def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b
 def _smooth_sample(k, dt, seg, nseg, t0s, durs, kinds, prof_idx):
     """Whether sample k (in segment ``seg``) lies whole inside a stop or a constant-rate turn."""
     return (kinds[seg] == 0 or prof_idx[seg] < 0) and (seg + 1 >= nseg or (k + 1) * dt <= t0s[seg] + durs[seg])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _ramp_phase(k, dt, seg, nseg, t0s, durs, kinds, prof_idx, ph_start, ph_n, ph_t, prof_dur, ramps):
+    """For sample k of a ramped turn ``seg``: ``(ph, lim, strict)``, the phase the whole sample
+    lies in and the end time of the samples that do (``<= lim``, or ``< lim`` with ``strict``:
+    the profile's last phase, whose final sample is the direct kernel's), or ph -1 (cut by a
+    segment or phase boundary, or ends the profile, or ``ramps`` False)."""
+    p = prof_idx[seg]
+    ts = t0s[seg]
+    s_end = ts + durs[seg]
+    ta = k * dt
+    tb = (k + 1) * dt
+    ph = -1
+    lim = 0.0
+    strict = False
+    if ramps and kinds[seg] != 0 and p >= 0 and (seg + 1 >= nseg or tb <= s_end):
+        i = _phase_of(ta - ts, p, ph_start, ph_n, ph_t)
+        last = ph_start[p] + ph_n[p] - 1
+        lim = ts + ph_t[min(i + 1, ph_t.shape[0] - 1)]
+        if i == last:
+            lim = ts + prof_dur[p]
+            strict = True
+        if ta - ts >= ph_t[i] and (tb < lim or (tb == lim and not strict)):
+            ph = i
+    return ph, lim, strict
 
 
 # ---------------------------------------------------------------------------- the driver
@@ -1283,7 +1341,7 @@ def _channel_tables(base):
     return bkind, amp, omega, phase, start, drift, c(mean, dtype=float), c(hm, dtype=float)
 
 
-def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0):
+def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0, ramps=None):
     """A-priori bound on the relative error of the degree-n Chebyshev interpolant of the
     base-frame vectors and base quaternion over a block of half-length ``half`` (s) for the
     Bernstein ellipse parameter ``rho`` (Trefethen, ATAP Thm 8.2: ``4 M rho^-n / (rho - 1)``
@@ -1296,13 +1354,30 @@ def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0):
     each angle: ``prod_c cosh(Theta_c)``, counted three times over for the rate, lever-arm and
     Coriolis products) and at most two rates or one acceleration of a channel (each within
     ``cosh(w_max y)`` of its size on the real line), times smooth functions of latitude and
-    height: ``M <= 16 (prod_c cosh Theta_c)^3 cosh(w_max y)^3`` relative to the vector's size."""
+    height: ``M <= 16 (prod_c cosh Theta_c)^3 cosh(w_max y)^3`` relative to the vector's size.
+
+    The gimbal turns the vectors by its angle theta: a fourth angle, ``Theta_g = |rate| y`` at a
+    constant rate. ``ramps`` (rows ``|c1|, |c2|, |c3|, d``: a phase of a ramped turn,
+    ``theta = c0 + c1 x + c2 x^2 + c3 x^3`` for x from its start, d its length) adds the cubic
+    continued over any block holding a whole sample of the phase: on the ellipse
+    ``Im theta(x + i v) = theta'(x) v - c3 v^3`` exactly (a cubic), with ``|v| <= y`` and
+    ``|x| <= X = d + half (1 + (rho + 1/rho) / 2)`` (the block starts within a block length
+    before the phase and before its end; the ellipse reaches ``half (rho + 1/rho) / 2`` from the
+    block's centre), so ``Theta_g <= (|c1| + 2 |c2| X + 3 |c3| X^2) y + |c3| y^3``. The gimbal's
+    own rate ``a theta'`` enters the integrand only added (``R(a, -theta) a = a``): a polynomial
+    of degree <= 2, interpolated exactly by any n >= 2, so it adds nothing to the bound."""
     rho = np.asarray(rho, dtype=float)
     y = half * (rho - 1.0 / rho) / 2.0
     with np.errstate(over="ignore"):
         theta = [np.sum(amp[start[c]:start[c + 1], None] * np.sinh(np.multiply.outer(omega[start[c]:start[c + 1]], y)),
                         axis=0) + abs(float(drift[c])) * y for c in range(3)]
-    theta.append(abs(gimbal_rate) * y)
+    th_g = abs(gimbal_rate) * y
+    if ramps is not None and len(ramps):
+        r = np.abs(np.asarray(ramps, dtype=float))
+        x = r[:, 3:4] + half * (1.0 + 0.5 * (rho + 1.0 / rho))[None, :]
+        th_r = (r[:, 0:1] + 2.0 * r[:, 1:2] * x + 3.0 * r[:, 2:3] * x * x) * y[None, :] + r[:, 2:3] * y[None, :] ** 3
+        th_g = np.maximum(th_g, np.max(th_r, axis=0))
+    theta.append(th_g)
     w_max = max(float(np.max(omega)) if omega.size else 0.0, abs(gimbal_rate))
     log_m = math.log(8.0) + 2.0 * sum(_log_cosh(x) for x in theta) + 2.0 * _log_cosh(w_max * y)
     return np.exp(np.minimum(math.log(4.0) + log_m - n * np.log(rho) - np.log(rho - 1.0), 700.0))
@@ -1321,14 +1396,15 @@ _DOT_NS = 3.0
 _CUT_NS = 1500.0
 
 
-def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40):
+def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40, ramps=None):
     """The block (samples ``S``) and node count (``N``) of the block Chebyshev interpolant for
     a base of sinusoids, ``(S, N, bound)``, or None when no block length meets
     :data:`CHEB_TOL` with at most ``max_nodes`` nodes cheaper than evaluating the physics at
     every quadrature node. Among block lengths of 0.25 to 8 s, the cheapest by a cost model
     (exact nodes a sample ``N / S``, the per-sample products ``N``, at each segment boundary
     a cut sample and a block's products more) whose bound (:func:`chebyshev_bound`,
-    minimised over the ellipse) is below the tolerance."""
+    minimised over the ellipse) is below the tolerance; ``ramps`` the phases of ramped turns
+    the interpolant is to cover (:func:`chebyshev_bound`)."""
     node = _NODE_NS[0] + _NODE_NS[1] * omega.size
     best = None
     rhos = np.geomspace(1.5, 200.0, 60)
@@ -1338,7 +1414,7 @@ def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np
         if S < 1:
             continue
         # the bound for every degree n and ellipse rho at once (chebyshev_bound is linear in n in logs)
-        b1 = chebyshev_bound(amp, omega, start, drift, 0.5 * S * dt, 0, rhos, gimbal_rate)
+        b1 = chebyshev_bound(amp, omega, start, drift, 0.5 * S * dt, 0, rhos, gimbal_rate, ramps)
         with np.errstate(divide="ignore", over="ignore"):
             b = np.min(np.log(b1)[None, :] - ns[:, None] * np.log(rhos)[None, :], axis=1)
         ok = np.flatnonzero(b <= math.log(CHEB_TOL))
@@ -1427,14 +1503,15 @@ def _key(*xs):
     return tuple(x.tobytes() + str(x.dtype).encode() if isinstance(x, np.ndarray) else float(x) for x in xs)
 
 
-def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples):
-    """:func:`chebyshev_plan`, once for each spectrum, rate and segment length (a few kept)."""
+def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=None):
+    """:func:`chebyshev_plan`, once for each spectrum, rate, segment length and ramp phases (a few kept)."""
     key = _key(np.asarray(amp, float), np.asarray(omega, float), np.asarray(start, np.int64),
-               np.asarray(drift, float), dt, rate, seg_samples)
+               np.asarray(drift, float), dt, rate, seg_samples,
+               np.zeros((0, 4)) if ramps is None else np.asarray(ramps, float))
     if key not in _PLANS:
         if len(_PLANS) > 32:
             _PLANS.clear()
-        _PLANS[key] = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples)
+        _PLANS[key] = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=ramps)
     return _PLANS[key]
 
 
@@ -1488,6 +1565,19 @@ def _carry_anchors(st, tab, start):
             h = math.hypot(x, y)
             tab[b, i, 0] = x / h
             tab[b, i, 1] = y / h
+
+
+def _ramp_rows(kinds, tabs):
+    """The phases of the ramped turns of a timeline as :func:`chebyshev_bound` takes them:
+    distinct rows ``|c1|, |c2|, |c3|, d`` (coefficients from the phase's start, its length)."""
+    prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, _ = tabs
+    used = np.unique(prof_idx[(kinds != 0) & (prof_idx >= 0)])
+    rows = []
+    for p in used:
+        a, n = int(ph_start[p]), int(ph_n[p])
+        ends = np.append(ph_t[a + 1:a + n], prof_dur[p])
+        rows.append(np.column_stack([np.abs(ph_c[a:a + n, 1:4]), ends - ph_t[a:a + n]]))
+    return np.unique(np.concatenate(rows), axis=0) if rows else np.zeros((0, 4))
 
 
 def _base_arrays(base, t, lever):
@@ -1567,11 +1657,17 @@ class QuadraturePath:
         self.ch_args = (amp, omega, start, drift, mean, hm)
         # a moored ship or a turntable base: the block Chebyshev interpolant where its bound holds
         self.plan = None
+        self.ramps = False
         if self.channels is not None and method == "auto":
             const = (self.kinds != 0) & (tabs[0] < 0)
             rate = float(np.max(np.abs(timeline.rate[const]))) if np.any(const) else 0.0
             seg_samples = float(np.mean(timeline.duration)) / dt if len(timeline) else np.inf
-            self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples)
+            ramps = _ramp_rows(self.kinds, tabs)
+            # the ramped turns' phases too where a plan covers them (else the direct kernel's)
+            self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps) if len(ramps) else None
+            self.ramps = self.plan is not None
+            if self.plan is None:
+                self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples)
             if self.plan is not None:
                 self.cheb = _cached_tables(self.plan[0], self.plan[1], dt, omega)
         if not self.fused:
@@ -1686,7 +1782,7 @@ class QuadraturePath:
         tl, tb, rest = self._cheb_tabs()[i]
         direct = np.empty(m, dtype=np.bool_)
         cheb_kernel(k0, m, self.dt, *tl, self.bkind, self.plan[0], ab0, anchors, *tb, *self.geo[:6], rest[0],
-                    integ, q, lab, turn, direct)
+                    integ, q, lab, turn, direct, self.ramps)
         if not direct.any():
             return
         edges = np.flatnonzero(np.diff(np.concatenate([[False], direct, [False]]).astype(np.int8)))

@@ -349,7 +349,10 @@ def test_block_chebyshev_equals_the_direct_kernel(which):
         scale = np.abs(b[0][:, v]).max()
         d = np.abs(a[0][:, v] - b[0][:, v]).max(axis=1)
         assert d[stop].max() <= 2e-15 * scale, (v, d[stop].max() / scale)
-        assert d.max() <= 1e-14 * scale, (v, d.max() / scale)
+        # in a ramp the gimbal's rate theta'(t) carries the time's rounding too (ulp(t) x the
+        # angular acceleration, over a sample: 3e-17 rad at 3 deg/s^2, 300 s; both paths round t)
+        ramp = 4 * 3 * units.DEG * np.spacing((k0 + m) * sc.dt) * sc.dt if (tt is not None and v == 0) else 0.0
+        assert d.max() <= 1e-14 * scale + ramp, (v, d.max() / scale)
     assert np.abs(a[1] - b[1]).max() < 1e-14
     assert np.all(a[1][:, 0] >= 0) and np.abs(np.linalg.norm(a[1], axis=1) - 1).max() < 1e-15
     assert np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])

@@ -308,3 +308,102 @@ def test_encoder_channel(scenario):
     mats = quat_to_mat(rt.q_ns)
     psi = np.arctan2(mats[:, 1, 0], mats[:, 0, 0])
     assert np.abs(np.angle(np.exp(1j * (psi - rt.encoder[:, 0])))).max() < 1e-9
+
+
+# ------------------------------------------------------------------ ramped turns on the block Chebyshev path
+
+def test_chebyshev_bound_covers_a_ramp_phase():
+    """The a-priori bound with a ramp phase (rins_cal.kinematics.chebyshev_bound, ``ramps``)
+    holds for the interpolant it stands for: the components of a vector turned by the phase's
+    cubic continued over a block that holds the phase (here cos and sin of theta, the gimbal
+    rotation's entries), interpolated at N Chebyshev points, are off by no more than the bound
+    minimised over the ellipse, for every degree where the bound is not trivial; without the
+    ramp the bound would be broken (so the ramp term is what carries it)."""
+    from rins_cal.kinematics import chebyshev_bound
+
+    c = np.array([0.3, 6 * DEG, 0.5 * 3 * DEG, 6 * DEG / 6.0])     # theta0, w0, a0 / 2, J / 6: case (b)'s
+    d, half = 0.5, 1.0                     # the jerk phase, and a 2 s block starting 0.5 s before it
+    none = np.zeros(0)
+    rhos = np.geomspace(1.05, 200.0, 400)
+    t = np.linspace(-half, half, 4001)
+    x = t + half - 0.5                     # time from the phase start
+    theta = c[0] + x * (c[1] + x * (c[2] + x * c[3]))
+    checked = broken = 0
+    for n in range(2, 30):
+        k = np.arange(n + 1)
+        tn = -half * np.cos(np.pi * k / n)             # Chebyshev points of the second kind
+        xn = tn + half - 0.5
+        thn = c[0] + xn * (c[1] + xn * (c[2] + xn * c[3]))
+        fit = [np.polynomial.chebyshev.chebfit(tn / half, f(thn), n) for f in (np.cos, np.sin)]
+        err = max(np.abs(np.polynomial.chebyshev.chebval(t / half, p) - f(theta)).max()
+                  for p, f in zip(fit, (np.cos, np.sin)))
+        b = chebyshev_bound(none, none, np.zeros(4, np.int64), np.zeros(3), half, n, rhos,
+                            ramps=np.array([[abs(c[1]), abs(c[2]), abs(c[3]), d]])).min()
+        b0 = chebyshev_bound(none, none, np.zeros(4, np.int64), np.zeros(3), half, n, rhos).min()
+        if 1e-12 < err and b < 1.0:
+            checked += 1
+            assert err <= b, (n, err, b)
+            broken += err > b0
+    assert checked >= 5 and broken >= 5
+
+
+def test_ramped_turns_take_the_block_chebyshev_path(scenario, monkeypatch):
+    """Case (b) of bench_simulate (jerk-limited turns, a non-orthogonal inner axis, a wobbling,
+    drifting base): the samples inside a phase of a ramp come from the block interpolant, only
+    those a boundary cuts (and the last of each profile) from the direct kernel. Against the
+    direct kernel everywhere (``method="direct"``): the samples it still computes are
+    bit-identical (so the attitude at each profile's end is the commanded one exactly), the
+    others' rate integrals agree to 1e-14 of their size plus the time's rounding times the
+    angular acceleration, the other integrals to 1e-14 (the turn angle's: the rate times
+    ulp(t)), the attitudes to 1e-14."""
+    from rins_cal import kinematics
+    from rins_cal.kinematics import CHEB_TOL, QuadraturePath
+    from rins_cal.simulate import _phase_tables
+
+    tt = Turntable(accel=3 * DEG, jerk=6 * DEG, nonorthogonality=5 * units.ARCSEC)
+    base = TurntableBase(mat_nb0=scenario.mat_nb, drift=[0.5 * units.ARCSEC_PER_H, -0.3 * units.ARCSEC_PER_H, 0.0],
+                         amp=[1 * units.ARCSEC, 0.7 * units.ARCSEC, 0.2 * units.ARCSEC], freq=[0.2, 0.35, 0.5])
+    n = 40000
+    tl = scenario.scheme.timeline(n * scenario.dt + 1.0, turntable=tt)
+    site, mat_nb = scenario.site, scenario.mat_nb
+    g = site.g_n
+    vecs = np.stack([mat_nb.T @ site.w_ie_n, -mat_nb.T @ g, mat_nb.T @ FIELD, mat_nb.T @ (g / np.linalg.norm(g))])
+    inner = kinematics.quadrature_kernel
+    runs = []
+
+    def counted(k, m, *a):
+        runs.append((k, m))
+        return inner(k, m, *a)
+
+    out = {}
+    for method in ("auto", "direct"):
+        if method == "auto":
+            monkeypatch.setattr(kinematics, "quadrature_kernel", counted)
+        qp = QuadraturePath(tl, _phase_tables(tl), base, vecs, mat_nb, np.zeros(3), site, FIELD, scenario.dt, n, 1,
+                            method=method)
+        out[method] = np.empty((n, 4, 3)), np.empty((n, 4)), np.empty(n, np.int8), np.empty(n, np.int16)
+        qp.ideal(0, n, *out[method])
+        if method == "auto":
+            assert qp.ramps and qp.plan[2] <= CHEB_TOL
+        qp.close()
+        monkeypatch.undo()
+    (a, qa, la, ta), (b, qb, lb, tb) = out["auto"], out["direct"]
+    ramped = tl.profile_index >= 0
+    n_turns = int(np.sum(ramped & (tl.t0 < n * scenario.dt)))
+    n_direct = sum(m for _, m in runs)
+    assert 0 < n_direct <= 12 * n_turns + 2 * len(tl.t0)          # the cut samples, not the ramps
+    seg = np.searchsorted(tl.t0, np.arange(n) * scenario.dt, side="right") - 1
+    assert np.sum(ramped[seg]) > 20 * n_direct                     # the ramps are long
+    same = np.zeros(n, bool)
+    for k, m in runs:
+        same[k:k + m] = True
+    assert np.array_equal(a[same], b[same]) and np.array_equal(qa[same], qb[same])
+    # every profile's last sample is the direct kernel's
+    ends = np.round((tl.t0[ramped] + tl.duration[ramped]) / scenario.dt).astype(int) - 1
+    assert np.all(same[ends[ends < n]])
+    tol = 1e-14 * np.abs(b[:, 0]).max() + 4 * 3 * DEG * np.spacing(n * scenario.dt) * scenario.dt
+    assert np.abs(a[:, 0] - b[:, 0]).max() <= tol
+    for v in (1, 2, 3):
+        assert np.abs(a[:, v] - b[:, v]).max() <= 1e-14 * np.abs(b[:, v]).max(), v
+    assert np.abs(qa - qb).max() < 1e-14
+    assert np.array_equal(la, lb) and np.array_equal(ta, tb)
