@@ -1357,13 +1357,14 @@ def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0, ram
     height: ``M <= 16 (prod_c cosh Theta_c)^3 cosh(w_max y)^3`` relative to the vector's size.
 
     The gimbal turns the vectors by its angle theta: a fourth angle, ``Theta_g = |rate| y`` at a
-    constant rate. ``ramps`` (rows ``|c1|, |c2|, |c3|, d``: a phase of a ramped turn,
+    constant rate. ``ramps`` (rows ``c1, c2, c3, d``: a phase of a ramped turn,
     ``theta = c0 + c1 x + c2 x^2 + c3 x^3`` for x from its start, d its length) adds the cubic
     continued over any block holding a whole sample of the phase: on the ellipse
-    ``Im theta(x + i v) = theta'(x) v - c3 v^3`` exactly (a cubic), with ``|v| <= y`` and
-    ``|x| <= X = d + half (1 + (rho + 1/rho) / 2)`` (the block starts within a block length
-    before the phase and before its end; the ellipse reaches ``half (rho + 1/rho) / 2`` from the
-    block's centre), so ``Theta_g <= (|c1| + 2 |c2| X + 3 |c3| X^2) y + |c3| y^3``. The gimbal's
+    ``Im theta(x + i v) = theta'(x) v - c3 v^3`` exactly (a cubic), with ``|v| <= y`` and x in
+    ``[-e, d + e]``, ``e = half (1 + (rho + 1/rho) / 2)`` (the block starts within a block
+    length before the phase and before its end; the ellipse reaches ``half (rho + 1/rho) / 2``
+    from the block's centre), so ``Theta_g <= W y + |c3| y^3``, W the maximum of the quadratic
+    ``|theta'|`` on that interval (at its ends or its vertex ``-c2 / (3 c3)``). The gimbal's
     own rate ``a theta'`` enters the integrand only added (``R(a, -theta) a = a``): a polynomial
     of degree <= 2, interpolated exactly by any n >= 2, so it adds nothing to the bound."""
     rho = np.asarray(rho, dtype=float)
@@ -1373,9 +1374,19 @@ def chebyshev_bound(amp, omega, start, drift, half, n, rho, gimbal_rate=0.0, ram
                         axis=0) + abs(float(drift[c])) * y for c in range(3)]
     th_g = abs(gimbal_rate) * y
     if ramps is not None and len(ramps):
-        r = np.abs(np.asarray(ramps, dtype=float))
-        x = r[:, 3:4] + half * (1.0 + 0.5 * (rho + 1.0 / rho))[None, :]
-        th_r = (r[:, 0:1] + 2.0 * r[:, 1:2] * x + 3.0 * r[:, 2:3] * x * x) * y[None, :] + r[:, 2:3] * y[None, :] ** 3
+        r = np.asarray(ramps, dtype=float)
+        c1, c2, c3 = r[:, 0:1], r[:, 1:2], r[:, 2:3]
+        e = half * (1.0 + 0.5 * (rho + 1.0 / rho))[None, :]
+        lo, hi = -e, r[:, 3:4] + e
+
+        def rate(x):
+            return np.abs(c1 + x * (2.0 * c2 + 3.0 * c3 * x))
+
+        w = np.maximum(rate(lo), rate(hi))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xv = np.where(c3 != 0.0, -c2 / (3.0 * np.where(c3 != 0.0, c3, 1.0)), 0.0)
+        w = np.where((xv > lo) & (xv < hi), np.maximum(w, rate(xv)), w)
+        th_r = w * y[None, :] + np.abs(c3) * y[None, :] ** 3
         th_g = np.maximum(th_g, np.max(th_r, axis=0))
     theta.append(th_g)
     w_max = max(float(np.max(omega)) if omega.size else 0.0, abs(gimbal_rate))
@@ -1569,14 +1580,16 @@ def _carry_anchors(st, tab, start):
 
 def _ramp_rows(kinds, tabs):
     """The phases of the ramped turns of a timeline as :func:`chebyshev_bound` takes them:
-    distinct rows ``|c1|, |c2|, |c3|, d`` (coefficients from the phase's start, its length)."""
-    prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, _ = tabs
+    distinct rows ``c1, c2, c3, d`` (coefficients from the phase's start, the sign of a turn's
+    direction taken out: the bound depends on ``|theta'|``; its length)."""
+    prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = tabs
     used = np.unique(prof_idx[(kinds != 0) & (prof_idx >= 0)])
     rows = []
     for p in used:
         a, n = int(ph_start[p]), int(ph_n[p])
         ends = np.append(ph_t[a + 1:a + n], prof_dur[p])
-        rows.append(np.column_stack([np.abs(ph_c[a:a + n, 1:4]), ends - ph_t[a:a + n]]))
+        sg = 1.0 if prof_angle[p] >= 0 else -1.0
+        rows.append(np.column_stack([sg * ph_c[a:a + n, 1:4], ends - ph_t[a:a + n]]))
     return np.unique(np.concatenate(rows), axis=0) if rows else np.zeros((0, 4))
 
 
