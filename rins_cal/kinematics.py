@@ -87,6 +87,7 @@ import numpy as np
 
 from . import earth
 from .rotation import mat_to_quat
+from .processes import triad_kernel
 
 __all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
            "errors_kernel", "quadrature_kernel", "cheb_kernel", "chebyshev_plan", "chebyshev_bound", "QuadraturePath",
@@ -497,9 +498,9 @@ def _draw_normals(rng, sigma, out, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na, dth_out, dv_out):
-    """The deterministic errors and the thermal lag of samples j0 .. j1-1 plus the white noise
-    ``ng``, ``na`` (three a sample, in axis order). No calls in the loop: the matrices and the
+def _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out):
+    """The gyro's deterministic errors and the thermal lag of samples j0 .. j1-1 plus the white
+    noise ``ng`` (three a sample, in axis order). No calls in the loop: the matrices and the
     lag's state stay in registers (a call, such as a draw, would spill them every sample)."""
     g00 = gm[0, 0]; g01 = gm[0, 1]; g02 = gm[0, 2]
     g10 = gm[1, 0]; g11 = gm[1, 1]; g12 = gm[1, 2]
@@ -510,11 +511,7 @@ def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c,
     h00 = gth[0, 0]; h01 = gth[0, 1]; h02 = gth[0, 2]
     h10 = gth[1, 0]; h11 = gth[1, 1]; h12 = gth[1, 2]
     h20 = gth[2, 0]; h21 = gth[2, 1]; h22 = gth[2, 2]
-    a00 = am[0, 0]; a01 = am[0, 1]; a02 = am[0, 2]
-    a10 = am[1, 0]; a11 = am[1, 1]; a12 = am[1, 2]
-    a20 = am[2, 0]; a21 = am[2, 1]; a22 = am[2, 2]
     bg0 = bg[0] * dt; bg1 = bg[1] * dt; bg2 = bg[2] * dt
-    ba0 = ba[0] * dt; ba1 = ba[1] * dt; ba2 = ba[2] * dt
     ts0 = tau_state[0]; ts1 = tau_state[1]; ts2 = tau_state[2]
     lag = tau_c > 0.0
     omd = 1.0 - decay
@@ -537,21 +534,40 @@ def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c,
             t1 = u1
             t2 = u2
         w0 = integ[j, 0, 0]; w1 = integ[j, 0, 1]; w2 = integ[j, 0, 2]
-        f0 = integ[j, 1, 0]; f1 = integ[j, 1, 1]; f2 = integ[j, 1, 2]
         b0 = integ[j, 2, 0]; b1 = integ[j, 2, 1]; b2 = integ[j, 2, 2]
         o = 3 * (j - j0)
         dth_out[j, 0] = (g00 * w0 + g01 * w1 + g02 * w2 + bg0 + s00 * b0 + s01 * b1 + s02 * b2
                          + h00 * t0 + h01 * t1 + h02 * t2 + ng[o])
-        dv_out[j, 0] = a00 * f0 + a01 * f1 + a02 * f2 + ba0 + na[o]
         dth_out[j, 1] = (g10 * w0 + g11 * w1 + g12 * w2 + bg1 + s10 * b0 + s11 * b1 + s12 * b2
                          + h10 * t0 + h11 * t1 + h12 * t2 + ng[o + 1])
-        dv_out[j, 1] = a10 * f0 + a11 * f1 + a12 * f2 + ba1 + na[o + 1]
         dth_out[j, 2] = (g20 * w0 + g21 * w1 + g22 * w2 + bg2 + s20 * b0 + s21 * b1 + s22 * b2
                          + h20 * t0 + h21 * t1 + h22 * t2 + ng[o + 2])
-        dv_out[j, 2] = a20 * f0 + a21 * f1 + a22 * f2 + ba2 + na[o + 2]
     tau_state[0] = ts0
     tau_state[1] = ts1
     tau_state[2] = ts2
+
+
+@numba.njit(cache=True, nogil=True)
+def _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out):
+    """The accelerometer's deterministic errors of samples j0 .. j1-1 plus the white noise ``na``."""
+    a00 = am[0, 0]; a01 = am[0, 1]; a02 = am[0, 2]
+    a10 = am[1, 0]; a11 = am[1, 1]; a12 = am[1, 2]
+    a20 = am[2, 0]; a21 = am[2, 1]; a22 = am[2, 2]
+    ba0 = ba[0] * dt; ba1 = ba[1] * dt; ba2 = ba[2] * dt
+    for j in range(j0, j1):
+        f0 = integ[j, 1, 0]; f1 = integ[j, 1, 1]; f2 = integ[j, 1, 2]
+        o = 3 * (j - j0)
+        dv_out[j, 0] = a00 * f0 + a01 * f1 + a02 * f2 + ba0 + na[o]
+        dv_out[j, 1] = a10 * f0 + a11 * f1 + a12 * f2 + ba1 + na[o + 1]
+        dv_out[j, 2] = a20 * f0 + a21 * f1 + a22 * f2 + ba2 + na[o + 2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na, dth_out, dv_out):
+    """Both triads' deterministic errors, the thermal lag and the white noise of samples j0 .. j1-1
+    (:func:`_gyro_errors_batch`, :func:`_accel_errors_batch`)."""
+    _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out)
+    _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -571,6 +587,36 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
         _draw_normals(rng_a, sa, na, 3 * (j1 - j0))
         _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na,
                       dth_out, dv_out)
+
+
+@numba.njit(cache=True, nogil=True)
+def gyro_errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, rng, sg, dth_out, finish,
+                       coef, cov, xhat, q, dith, rem, last, rngd):
+    """The gyro's part of :func:`errors_kernel` (its deterministic errors, thermal lag and white
+    noise ``sg``) and, ``finish``, its processes and quantiser
+    (:func:`rins_cal.processes.triad_kernel` with ``rng`` and the arguments after it), batch by
+    batch while the batch is in cache. The same numbers as errors_kernel then triad_kernel:
+    each stream drawn in order, the states carried. One thread can run it while another runs
+    :func:`accel_errors_kernel`: the two triads share nothing."""
+    ng = np.zeros(3 * NOISE_BATCH)
+    for j0 in range(0, m, NOISE_BATCH):
+        j1 = min(m, j0 + NOISE_BATCH)
+        _draw_normals(rng, sg, ng, 3 * (j1 - j0))
+        _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out)
+    if finish:
+        triad_kernel(dth_out, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+
+
+@numba.njit(cache=True, nogil=True)
+def accel_errors_kernel(m, dt, integ, am, ba, rng, sa, dv_out, finish, coef, cov, xhat, q, dith, rem, last, rngd):
+    """The accelerometer's part of :func:`errors_kernel` and its triad (:func:`gyro_errors_kernel`)."""
+    na = np.zeros(3 * NOISE_BATCH)
+    for j0 in range(0, m, NOISE_BATCH):
+        j1 = min(m, j0 + NOISE_BATCH)
+        _draw_normals(rng, sa, na, 3 * (j1 - j0))
+        _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out)
+    if finish:
+        triad_kernel(dv_out, rng, coef, cov, xhat, q, dith, rem, last, rngd)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

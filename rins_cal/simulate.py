@@ -50,7 +50,7 @@ from .processes import (DRAW_BLOCK, ProcessState, TriadProcess, draw_block, inno
                         triad_kernel_gains)
 from .thermal_paper import PaperThermal
 from .config import InputError
-from .kinematics import QuadraturePath, errors_kernel
+from .kinematics import QuadraturePath, accel_errors_kernel, errors_kernel, gyro_errors_kernel
 from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState, _stamps
@@ -761,6 +761,13 @@ class _Triad:
         return self.kernel_args[1:]
 
 
+def _after(fut, fn, *args):
+    """``fn(*args)`` once ``fut`` (a future, or None) is done."""
+    if fut is not None:
+        fut.result()
+    return fn(*args)
+
+
 def _finish(gyro: _Triad, accel: _Triad, dth, dv):
     """The noise, processes and quantisers of the triads that have them."""
     for tr, x in ((gyro, dth), (accel, dv)):
@@ -1071,6 +1078,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
         # the last chunk's errors overlap nothing: it is made small (QuadraturePath.chunks)
         bounds = QuadraturePath.chunks(n, chunk)
+        split = None
+        # the gyro's errors stage shares the kinematics' second thread (none: run in place)
+        gside = qpath.gpool if qpath.gpool is not None else _SerialPool()
         for ci, (k0, m) in enumerate(bounds):
             sl = slice(k0, k0 + m)
             side = []
@@ -1081,16 +1091,33 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             integ = integs[ci % 2]
             (started or qpath.start(k0, m, integ[:m], q[sl], lab[sl], turn[sl], share=0.5))()
             k1, m1 = bounds[ci + 1] if ci + 1 < len(bounds) else (n, 0)
+            if split is not None:            # (done: it ran before the share of this chunk it waited on)
+                split.result()
+                split = None
+            fused = paper is None and finish
+            if fused:
+                # the triads share nothing: the gyro's errors, processes and quantiser go to the
+                # kinematics' second thread ahead of its share of the next chunk (so that share's
+                # balancing, QuadraturePath.start, counts them), the accelerometer's run here
+                # beside the next chunk's start; each stream is still drawn in order by one thread
+                tg, ta_ = triads
+                split = gside.submit(gyro_errors_kernel, m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic,
+                                     g_th, tau_state, decay, tau_c, rng_g, sg, dth[sl], tg.finishes,
+                                     *tg.kernel_args[1:])
             started = qpath.start(k1, m1, integs[(ci + 1) % 2][:m1], q[k1:k1 + m1], lab[k1:k1 + m1],
                                   turn[k1:k1 + m1]) if m1 > 0 else None
-            errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c,
-                          am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
-            if paper is not None:
-                dth[sl] += paper.increments(q[sl])
-            if finish:
-                side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
-            if compactor is not None:
-                side.append(pool.submit(compactor.run, k0, m))
+            if fused:
+                accel_errors_kernel(m, dt, integ[:m], am, errors.accel_bias, rng_a, sa, dvo[sl], ta_.finishes,
+                                    *ta_.kernel_args[1:])
+            else:
+                errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay,
+                              tau_c, am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
+                if paper is not None:
+                    dth[sl] += paper.increments(q[sl])
+                if finish:
+                    side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
+            if compactor is not None:            # it copies rows of dth: after the gyro's stage wrote them
+                side.append(pool.submit(_after, split, compactor.run, k0, m))
             for f in pending:
                 f.result()
             if progress is not None and k0 > 0:
@@ -1098,6 +1125,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             pending = side
         for f in pending:
             f.result()
+        if split is not None:
+            split.result()
         pool.shutdown()
         qpath.close()
         if tstate is not None and tstate.n_dropped:

@@ -456,3 +456,63 @@ def test_errors_kernel_draws_in_sample_order_across_batches():
     errors_kernel(m, 0.01, np.zeros((m, 4, 3)), z, np.zeros(3), z, z, np.zeros(3), 0.0, 0.0, z, np.zeros(3),
                   np.random.default_rng(11), 2e-8, np.random.default_rng(12), 3e-6, dth, dv)
     assert np.array_equal(dth, ng) and np.array_equal(dv, na)
+
+
+def test_split_errors_stage_gives_the_composed_numbers():
+    """gyro_errors_kernel and accel_errors_kernel (each triad's errors stage, run on two threads)
+    give the numbers of errors_kernel followed by triad_kernel on each triad, bit for bit, with
+    the thermal lag, white noise, processes and both quantisers, and carry the same states."""
+    from rins_cal.kinematics import accel_errors_kernel, errors_kernel, gyro_errors_kernel
+    from rins_cal.processes import ProcessState, TriadProcess, triad_kernel
+
+    m, dt = 1500, 0.01
+    rng = np.random.default_rng(3)
+    integ = rng.standard_normal((m, 4, 3)) * 1e-3
+    gm, am, gth = (np.eye(3) + 1e-4 * rng.standard_normal((3, 3)) for _ in range(3))
+    bg, ba, sm = 1e-7 * rng.standard_normal(3), 1e-4 * rng.standard_normal(3), 1e-6 * rng.standard_normal((3, 3))
+
+    def triad(sigma, white, quantum, dith):
+        proc = TriadProcess.of(sigma, 30.0, sigma * 1e-2, quantum, dt)
+        st = ProcessState()
+        st.remainder[:] = 0.3 * quantum
+        return [np.random.default_rng(7), proc.innovations(white), st.cov, st.xhat, quantum, dith, st.remainder,
+                st.dither, np.random.default_rng(8)]
+
+    for dith in (False, True):
+        old_g, old_a = triad(1e-7, 1e-6, 5e-6, dith), triad(1e-5, 1e-5, 1e-5, False)
+        new_g, new_a = triad(1e-7, 1e-6, 5e-6, dith), triad(1e-5, 1e-5, 1e-5, False)
+        ts_old, ts_new = np.array([0.1, 0.2, 9.7]), np.array([0.1, 0.2, 9.7])
+        d_old, v_old, d_new, v_new = (np.empty((m, 3)) for _ in range(4))
+        errors_kernel(m, dt, integ, gm, bg, sm, gth, ts_old, 0.99, 5.0, am, ba, old_g[0], 0.0, old_a[0], 0.0,
+                      d_old, v_old)
+        triad_kernel(d_old, *old_g)
+        triad_kernel(v_old, *old_a)
+        for k0, k1 in ((0, 700), (700, m)):        # in two chunks: the states carried
+            gyro_errors_kernel(k1 - k0, dt, integ[k0:k1], gm, bg, sm, gth, ts_new, 0.99, 5.0, new_g[0], 0.0,
+                               d_new[k0:k1], True, *new_g[1:])
+            accel_errors_kernel(k1 - k0, dt, integ[k0:k1], am, ba, new_a[0], 0.0, v_new[k0:k1], True, *new_a[1:])
+        assert np.array_equal(d_old, d_new) and np.array_equal(v_old, v_new)
+        assert np.array_equal(ts_old, ts_new)
+        for a, b in zip(old_g[2:] + old_a[2:], new_g[2:] + new_a[2:]):
+            if isinstance(a, np.ndarray):
+                assert np.array_equal(a, b)
+
+
+def test_moving_base_every_new_error_with_drops_same_on_one_or_two_threads():
+    """The general path with every new sensor error (the gyro's errors stage on the kinematics'
+    second thread), time-stamp jitter and dropped samples (the compactor waits for the gyro's
+    rows): one thread or two, any chunk, the same bits."""
+    from rins_cal.timing import Timing
+
+    sc = load_scenario("jo2023").with_(rate_hz=50.0)
+    e = sc.errors.draw(sc.seed, 1)
+    e.accel_vrw, e.gyro_bi_sigma, e.gyro_bi_tau, e.gyro_rrw = 1e-4, 1e-8, 100.0, 1e-10
+    e.accel_bi_sigma, e.accel_bi_tau, e.accel_rrw = 1e-5, 60.0, 1e-7
+    e.gyro_quantum, e.accel_quantum, e.gyro_quantiser = 7e-6, 1e-5, "dithered"
+    mot = load_motion("moored-5deg-8s")
+    kw = dict(duration=120.0, base=mot, timing=Timing(jitter=1e-3, drop_rate=2e-3))
+    a = simulate(sc, e, chunk=1024, threads=2, **kw)      # chunks overlapping the next one's kinematics
+    b = simulate(sc, e, chunk=777, threads=1, **kw)
+    assert a.meta["timing"]["n_dropped"] > 3
+    for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
