@@ -87,7 +87,7 @@ import numpy as np
 
 from . import earth
 from .rotation import mat_to_quat
-from .processes import triad_kernel
+from .processes import innovation_step, triad_kernel, triad_kernel_gains
 
 __all__ = ["GL_X", "GL_W", "node_capacity", "nodes_kernel", "base_vectors_kernel", "ideal_kernel",
            "errors_kernel", "quadrature_kernel", "cheb_kernel", "chebyshev_plan", "chebyshev_bound", "QuadraturePath",
@@ -498,10 +498,17 @@ def _draw_normals(rng, sigma, out, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out):
+def _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out, act, coef, cov,
+                       gains):
     """The gyro's deterministic errors and the thermal lag of samples j0 .. j1-1 plus the white
     noise ``ng`` (three a sample, in axis order). No calls in the loop: the matrices and the
-    lag's state stay in registers (a call, such as a draw, would spill them every sample)."""
+    lag's state stay in registers (a call, such as a draw, would spill them every sample).
+    ``act``: also the innovations form's deterministic recursion (``coef`` from
+    :meth:`rins_cal.processes.TriadProcess.innovations`, ``cov`` carried), its gains and sqrt(S)
+    into ``gains[j - j0]`` for :func:`rins_cal.processes.triad_kernel_gains`: its latency-bound
+    chain runs beside this loop's arithmetic."""
+    p00, p01, p11 = cov[0], cov[1], cov[2]
+    ph, h0, h1, q0, q1, a0, a1, aq, rr = coef[2], coef[3], coef[4], coef[5], coef[6], coef[7], coef[8], coef[9], coef[10]
     g00 = gm[0, 0]; g01 = gm[0, 1]; g02 = gm[0, 2]
     g10 = gm[1, 0]; g11 = gm[1, 1]; g12 = gm[1, 2]
     g20 = gm[2, 0]; g21 = gm[2, 1]; g22 = gm[2, 2]
@@ -542,14 +549,24 @@ def _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, t
                          + h10 * t0 + h11 * t1 + h12 * t2 + ng[o + 1])
         dth_out[j, 2] = (g20 * w0 + g21 * w1 + g22 * w2 + bg2 + s20 * b0 + s21 * b1 + s22 * b2
                          + h20 * t0 + h21 * t1 + h22 * t2 + ng[o + 2])
+        if act:
+            p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
+            gains[j - j0, 0] = k0
+            gains[j - j0, 1] = k1
+            gains[j - j0, 2] = ss
+    if act:
+        cov[0], cov[1], cov[2] = p00, p01, p11
     tau_state[0] = ts0
     tau_state[1] = ts1
     tau_state[2] = ts2
 
 
 @numba.njit(cache=True, nogil=True)
-def _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out):
-    """The accelerometer's deterministic errors of samples j0 .. j1-1 plus the white noise ``na``."""
+def _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out, act, coef, cov, gains):
+    """The accelerometer's deterministic errors of samples j0 .. j1-1 plus the white noise ``na``
+    (and, ``act``, the gains: :func:`_gyro_errors_batch`)."""
+    p00, p01, p11 = cov[0], cov[1], cov[2]
+    ph, h0, h1, q0, q1, a0, a1, aq, rr = coef[2], coef[3], coef[4], coef[5], coef[6], coef[7], coef[8], coef[9], coef[10]
     a00 = am[0, 0]; a01 = am[0, 1]; a02 = am[0, 2]
     a10 = am[1, 0]; a11 = am[1, 1]; a12 = am[1, 2]
     a20 = am[2, 0]; a21 = am[2, 1]; a22 = am[2, 2]
@@ -560,14 +577,23 @@ def _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out):
         dv_out[j, 0] = a00 * f0 + a01 * f1 + a02 * f2 + ba0 + na[o]
         dv_out[j, 1] = a10 * f0 + a11 * f1 + a12 * f2 + ba1 + na[o + 1]
         dv_out[j, 2] = a20 * f0 + a21 * f1 + a22 * f2 + ba2 + na[o + 2]
+        if act:
+            p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
+            gains[j - j0, 0] = k0
+            gains[j - j0, 1] = k1
+            gains[j - j0, 2] = ss
+    if act:
+        cov[0], cov[1], cov[2] = p00, p01, p11
 
 
 @numba.njit(cache=True, nogil=True)
 def _errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, ba, ng, na, dth_out, dv_out):
     """Both triads' deterministic errors, the thermal lag and the white noise of samples j0 .. j1-1
     (:func:`_gyro_errors_batch`, :func:`_accel_errors_batch`)."""
-    _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out)
-    _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out)
+    none = np.zeros(11)
+    _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out, False, none,
+                       none, np.zeros((1, 3)))
+    _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out, False, none, none, np.zeros((1, 3)))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -599,24 +625,33 @@ def gyro_errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c,
     each stream drawn in order, the states carried. One thread can run it while another runs
     :func:`accel_errors_kernel`: the two triads share nothing."""
     ng = np.zeros(3 * NOISE_BATCH)
+    gains = np.zeros((NOISE_BATCH, 3))
+    act = finish and coef[1] > 0.0
     for j0 in range(0, m, NOISE_BATCH):
         j1 = min(m, j0 + NOISE_BATCH)
         _draw_normals(rng, sg, ng, 3 * (j1 - j0))
-        _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out)
-    if finish:
-        triad_kernel(dth_out, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+        _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out, act, coef,
+                           cov, gains)
+        if act:
+            triad_kernel_gains(dth_out[j0:j1], gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+        elif finish:
+            triad_kernel(dth_out[j0:j1], rng, coef, cov, xhat, q, dith, rem, last, rngd)
 
 
 @numba.njit(cache=True, nogil=True)
 def accel_errors_kernel(m, dt, integ, am, ba, rng, sa, dv_out, finish, coef, cov, xhat, q, dith, rem, last, rngd):
     """The accelerometer's part of :func:`errors_kernel` and its triad (:func:`gyro_errors_kernel`)."""
     na = np.zeros(3 * NOISE_BATCH)
+    gains = np.zeros((NOISE_BATCH, 3))
+    act = finish and coef[1] > 0.0
     for j0 in range(0, m, NOISE_BATCH):
         j1 = min(m, j0 + NOISE_BATCH)
         _draw_normals(rng, sa, na, 3 * (j1 - j0))
-        _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out)
-    if finish:
-        triad_kernel(dv_out, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+        _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out, act, coef, cov, gains)
+        if act:
+            triad_kernel_gains(dv_out[j0:j1], gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+        elif finish:
+            triad_kernel(dv_out[j0:j1], rng, coef, cov, xhat, q, dith, rem, last, rngd)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -67,6 +67,12 @@ def test_count_by_the_inverse_is_the_divisions_count_bit_for_bit(q):
             up, dn = np.nextafter(up, np.inf), np.nextafter(dn, -np.inf)
             acc += [float(up), float(dn)]
     acc += list(rng.uniform(-2e4 * q, 2e4 * q, 3000)) + [0.0, -0.0, 0.5 * q, q, -q]
+    # inside (0, q), which _count takes on its general path (no branch of its own): anywhere,
+    # tiny, and the last ulps below q (where acc * (1/q) can round up to 1)
+    below = [q]
+    for _ in range(8):
+        below.append(float(np.nextafter(below[-1], 0.0)))
+    acc += list(rng.uniform(0.0, q, 3000)) + list(q * rng.uniform(0.0, 1e-12, 200)) + below[1:] + [5e-324, 1e-300]
     iq = 1.0 / q
     got = [_count(a, q, iq) for a in acc]
     want = [_count_by_division(a, q) for a in acc]
