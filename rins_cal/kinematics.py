@@ -551,9 +551,7 @@ def _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, t
                          + h20 * t0 + h21 * t1 + h22 * t2 + ng[o + 2])
         if act:
             p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
-            gains[j - j0, 0] = k0
-            gains[j - j0, 1] = k1
-            gains[j - j0, 2] = ss
+            gains[j - j0, 0], gains[j - j0, 1], gains[j - j0, 2] = k0, k1, ss
     if act:
         cov[0], cov[1], cov[2] = p00, p01, p11
     tau_state[0] = ts0
@@ -579,9 +577,7 @@ def _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out, act, coef, cov, g
         dv_out[j, 2] = a20 * f0 + a21 * f1 + a22 * f2 + ba2 + na[o + 2]
         if act:
             p00, p01, p11, k0, k1, ss = innovation_step(p00, p01, p11, ph, h0, h1, q0, q1, a0, a1, aq, rr)
-            gains[j - j0, 0] = k0
-            gains[j - j0, 1] = k1
-            gains[j - j0, 2] = ss
+            gains[j - j0, 0], gains[j - j0, 1], gains[j - j0, 2] = k0, k1, ss
     if act:
         cov[0], cov[1], cov[2] = p00, p01, p11
 
@@ -616,6 +612,15 @@ def errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, am, 
 
 
 @numba.njit(cache=True, nogil=True)
+def _triad_batch(x, act, finish, gains, rng, coef, cov, xhat, q, dith, rem, last, rngd):
+    """The triad's processes (their gains given: ``act``) and quantiser on a batch ``x``, if ``finish``."""
+    if act:
+        triad_kernel_gains(x, gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+    elif finish:
+        triad_kernel(x, rng, coef, cov, xhat, q, dith, rem, last, rngd)
+
+
+@numba.njit(cache=True, nogil=True)
 def gyro_errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, rng, sg, dth_out, finish,
                        coef, cov, xhat, q, dith, rem, last, rngd):
     """The gyro's part of :func:`errors_kernel` (its deterministic errors, thermal lag and white
@@ -632,10 +637,7 @@ def gyro_errors_kernel(m, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c,
         _draw_normals(rng, sg, ng, 3 * (j1 - j0))
         _gyro_errors_batch(j0, j1, dt, integ, gm, bg, sm_b, gth, tau_state, decay, tau_c, ng, dth_out, act, coef,
                            cov, gains)
-        if act:
-            triad_kernel_gains(dth_out[j0:j1], gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
-        elif finish:
-            triad_kernel(dth_out[j0:j1], rng, coef, cov, xhat, q, dith, rem, last, rngd)
+        _triad_batch(dth_out[j0:j1], act, finish, gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -648,10 +650,7 @@ def accel_errors_kernel(m, dt, integ, am, ba, rng, sa, dv_out, finish, coef, cov
         j1 = min(m, j0 + NOISE_BATCH)
         _draw_normals(rng, sa, na, 3 * (j1 - j0))
         _accel_errors_batch(j0, j1, dt, integ, am, ba, na, dv_out, act, coef, cov, gains)
-        if act:
-            triad_kernel_gains(dv_out[j0:j1], gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
-        elif finish:
-            triad_kernel(dv_out[j0:j1], rng, coef, cov, xhat, q, dith, rem, last, rngd)
+        _triad_batch(dv_out[j0:j1], act, finish, gains, rng, coef, cov, xhat, q, dith, rem, last, rngd)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
