@@ -180,14 +180,18 @@ COUNT_MARGIN = 1e-15
 def _count(acc, q, iq):
     """(whole quanta in ``acc``, remainder in [0, q)), the remainder kept in range against
     round-off in acc / q. An accumulator already inside (0, q) (an axis at rest against a
-    quantum larger than its increments) gives (0, acc) on the same path, without a branch of
-    its own (whose outcome the data decide sample by sample: mispredicted, it cost more than
-    the arithmetic): ``acc * iq`` < 1 floors to 0 and leaves acc; rounded up to 1 it leaves a
-    negative remainder, which the division and its correction bring back to (0, acc).
+    quantum larger than its increments) holds no quantum: (0, acc) at once. (Without this
+    branch the same path gives the same (0, acc): ``acc * iq`` < 1 floors to 0 and leaves acc;
+    rounded up to 1 it leaves a negative remainder, which the division and its correction
+    bring back. The branch is kept for the gyro at rest against a 1.5 arcsec quantum, where
+    it is taken sample after sample and predicted: the closed form's case (a) ran 5-10 %
+    slower without it, in runs taking turns with it on a quiet machine.)
     ``iq`` = 1 / q: the count comes from a multiplication (4 cycles on the remainder's carried
     chain, not the division's 14) unless the remainder it leaves lies within
     :data:`COUNT_MARGIN` of 0 or q, where the two could differ and the division decides: the
     numbers of ``floor(acc / q)``, bit for bit."""
+    if 0.0 < acc < q:
+        return 0.0, acc
     count = math.floor(acc * iq)
     r = acc - count * q
     tol = COUNT_MARGIN * abs(acc)
