@@ -77,7 +77,19 @@ def _cpu_times() -> dict[int, tuple[int, int]] | None:
     return times or None
 
 
-#: (time.monotonic(), :func:`_cpu_times`) when this process's command started (:func:`mark_start`)
+def _own_ticks() -> int | None:
+    """This process's CPU time (all its threads, user + system) in the clock ticks of
+    ``/proc/stat``; None where unknown."""
+    try:
+        with open("/proc/self/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return int(fields[11]) + int(fields[12])          # utime, stime (fields 14, 15)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+#: (time.monotonic(), :func:`_cpu_times`, :func:`_own_ticks`) when this process's command
+#: started (:func:`mark_start`)
 _START: tuple | None = None
 
 #: shortest window over which the cores' idle time is read (below it: the instant's run queue)
@@ -86,40 +98,46 @@ IDLE_WINDOW = 0.15
 
 def mark_start() -> None:
     """Note the cores' idle time now (the CLI calls this first), so :func:`idle_cores` can
-    read how idle they were over the command's own start-up rather than at one instant."""
+    read how busy other tasks kept them over the command's own start-up rather than at one
+    instant."""
     global _START
     import time
-    _START = (time.monotonic(), _cpu_times())
+    _START = (time.monotonic(), _cpu_times(), _own_ticks())
 
 
-def _idle_since_start() -> float | None:
-    """Idle core-equivalents of the usable cores since :func:`mark_start`, or None (not
-    marked, too short a window, no ``/proc/stat``)."""
+def _others_since_start() -> float | None:
+    """Core-equivalents the usable cores spent on other tasks since :func:`mark_start`: their
+    busy time less this process's own (its threads: BLAS uses both cores in a budget's set-up),
+    or None (not marked, too short a window, no ``/proc``)."""
     import time
-    if _START is None or _START[1] is None or time.monotonic() - _START[0] < IDLE_WINDOW:
+    if _START is None or _START[1] is None or _START[2] is None or time.monotonic() - _START[0] < IDLE_WINDOW:
         return None
-    now = _cpu_times()
-    if now is None:
+    now, own = _cpu_times(), _own_ticks()
+    if now is None or own is None:
         return None
-    idle = 0.0
+    busy = span = 0.0
     for cpu, (i0, t0) in _START[1].items():
         if cpu in now and now[cpu][1] > t0:
-            idle += (now[cpu][0] - i0) / (now[cpu][1] - t0)
-    return idle
+            busy += (now[cpu][1] - t0) - (now[cpu][0] - i0)
+            span = max(span, now[cpu][1] - t0)
+    if span <= 0:
+        return None
+    return max(0.0, busy - (own - _START[2])) / span
 
 
 def idle_cores() -> int:
     """Usable cores that no other task is running on, this process's own core included.
     After :func:`mark_start` (every CLI command) and at least :data:`IDLE_WINDOW` s later,
-    from the cores' idle time over that window (``/proc/stat``): this process keeps one core
-    busy, every further core-equivalent idle (to 0.3) is a free core. A short burst of
-    another task (a process exiting, a kernel thread) then does not count as a busy core, as
-    it did when read at one instant. Otherwise, from the runnable tasks of
+    from the cores' busy time over that window (``/proc/stat``) less this process's own
+    (``/proc/self/stat``): a core counts as taken when other tasks kept it busy for more
+    than 0.3 of the window. A short burst of another task (a process exiting, a kernel
+    thread) then does not count as a busy core, as it did when read at one instant, and
+    this process's own BLAS threads do not either. Otherwise, from the runnable tasks of
     ``/proc/loadavg`` at this instant, this one taken off; all usable cores where unknown."""
     cores = default_workers()
-    idle = _idle_since_start()
-    if idle is not None:
-        return max(1, min(cores, 1 + int(idle + 0.3)))
+    others = _others_since_start()
+    if others is not None:
+        return max(1, min(cores, int(cores - others + 0.3)))
     try:
         with open("/proc/loadavg") as fh:
             running = int(fh.read().split()[3].split("/")[0])

@@ -129,23 +129,28 @@ def test_fork_without_a_number_of_workers_uses_the_idle_cores(monkeypatch):
 
 
 def test_idle_cores_read_over_the_start_up_window(monkeypatch):
-    """After mark_start, the idle cores come from the cores' idle ticks over the window: a
-    quiet second core counts, a second core busy with another task does not, and a window
+    """After mark_start, the idle cores come from the cores' busy ticks over the window less
+    this process's own: a quiet second core counts (also while this process's own threads
+    keep both cores busy), a second core busy with another task does not, and a window
     shorter than IDLE_WINDOW falls back to the run queue of the instant."""
     from rins_cal import parallel
     monkeypatch.setattr(parallel, "default_workers", lambda: 2)
     clock = [100.0]
     monkeypatch.setattr("time.monotonic", lambda: clock[0])
     ticks = {0: (1000, 5000), 1: (2000, 5000)}
+    own = [700]
     monkeypatch.setattr(parallel, "_cpu_times", lambda: dict(ticks))
+    monkeypatch.setattr(parallel, "_own_ticks", lambda: own[0])
     parallel.mark_start()
     clock[0] += 0.4                              # 40 ticks a core later
-    ticks = {0: (1002, 5040), 1: (2039, 5040)}   # this process on cpu 0, cpu 1 idle
+    ticks, own[0] = {0: (1002, 5040), 1: (2039, 5040)}, 739   # this process on cpu 0, cpu 1 idle
     assert parallel.idle_cores() == 2
-    ticks = {0: (1001, 5040), 1: (2008, 5040)}   # cpu 1 busy with another task (idle 0.2)
+    ticks, own[0] = {0: (1002, 5040), 1: (2020, 5040)}, 758   # its BLAS threads on cpu 1 too
+    assert parallel.idle_cores() == 2
+    ticks, own[0] = {0: (1001, 5040), 1: (2008, 5040)}, 739   # cpu 1 busy with another task
     assert parallel.idle_cores() == 1
-    ticks = {0: (1020, 5040), 1: (2020, 5040)}   # both half idle: one core's worth free
-    assert parallel.idle_cores() == 2
+    ticks, own[0] = {0: (1020, 5040), 1: (2020, 5040)}, 720   # another task on a half of the cores
+    assert parallel.idle_cores() == 1
     clock[0] = 100.05                            # too short a window: the instant's run queue
     monkeypatch.setattr("builtins.open", lambda *a, **k: (_ for _ in ()).throw(OSError("no /proc")))
     assert parallel.idle_cores() == 2
