@@ -303,8 +303,16 @@ class TaskRunner:
         log = logging.getLogger("distributed")
         log.setLevel(max(log.level, logging.ERROR))  # never louder than the caller set it (the CLI: CRITICAL)
         if self.scheduler in ("dask", "processes"):
+            import tempfile
+            # the workers' scratch space in a folder of this run, removed on exit (Dask's own
+            # default, TMPDIR/dask-scratch-space, stays behind after every run)
+            import dask
+            self._scratch = tempfile.TemporaryDirectory(prefix="rins-cal-dask-")
+            self._dask_tmp = dask.config.get("temporary-directory", None)   # restored on exit
+            dask.config.set({"temporary-directory": self._scratch.name})   # the scheduler's too
             self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                         processes=self.scheduler == "processes", dashboard_address=None)
+                                         processes=self.scheduler == "processes", dashboard_address=None,
+                                         local_directory=self._scratch.name)
             self.client = Client(self._cluster)
         else:
             try:
@@ -323,6 +331,11 @@ class TaskRunner:
             self.client.close()
         if self._cluster is not None:
             self._cluster.close()
+        if getattr(self, "_scratch", None) is not None:
+            import dask
+            dask.config.set({"temporary-directory": self._dask_tmp})
+            self._scratch.cleanup()
+            self._scratch = None
         self.client = self._cluster = self._pool = None
 
     def run(self, fn: Callable, args_list: Sequence[tuple], *, here: int = 0) -> Iterator[tuple[int, Any]]:

@@ -155,3 +155,17 @@ def test_idle_cores_read_over_the_start_up_window(monkeypatch):
     monkeypatch.setattr("builtins.open", lambda *a, **k: (_ for _ in ()).throw(OSError("no /proc")))
     assert parallel.idle_cores() == 2
     monkeypatch.setattr(parallel, "_START", None)
+
+
+def test_a_local_dask_cluster_leaves_no_scratch_space(tmp_path, monkeypatch):
+    """A Dask local cluster's scratch space (Dask's default: TMPDIR/dask-scratch-space, left
+    behind) is a folder of the run, removed on exit; Dask's own setting is restored."""
+    import tempfile
+
+    import dask
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    before = dask.config.get("temporary-directory", None)
+    with TaskRunner("dask", 2) as tr:
+        assert sorted(tr.run(pow, [(2, 3), (3, 2)])) == [(0, 8), (1, 9)]
+    assert list(tmp_path.iterdir()) == [] and dask.config.get("temporary-directory", None) == before
