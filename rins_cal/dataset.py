@@ -441,14 +441,33 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
                    temperature=arrays.get("temperature"))
 
 
-def _check_finite(a: np.ndarray, name: str, source, row0: int = 0) -> None:
-    """NaN or inf in ``a`` refused, naming the first sample; the sum (no temporary, one pass)
-    is finite for finite data, and only a non-finite sum (or an overflow) looks closer."""
+def _nonfinite_rows(a: np.ndarray) -> np.ndarray:
+    """The rows of ``a`` holding NaN or inf (none for a member not floating-point); the sum
+    (no temporary, one pass) is finite for finite data, and only a non-finite sum (or an
+    overflow) looks closer."""
     if a.dtype.kind != "f" or math.isfinite(float(np.add.reduce(a, axis=None))):
-        return
-    bad = ~np.isfinite(a).reshape(len(a), -1).all(axis=1)
-    if bad.any():
-        row = row0 + int(np.flatnonzero(bad)[0])
+        return np.empty(0, dtype=np.intp)
+    return np.flatnonzero(~np.isfinite(a).reshape(len(a), -1).all(axis=1))
+
+
+def _header_crc(path: Path, m) -> int:
+    """The CRC-32 of member ``m``'s .npy header: the start of the member's CRC, which the
+    mapped array's bytes continue."""
+    with open(path, "rb") as fh:
+        fh.seek(m.data_start)
+        return zlib.crc32(fh.read(m.array_offset - m.data_start))
+
+
+def _crc_error(name: str, path) -> "DatasetError":
+    return DatasetError(f"member {name!r} fails its CRC-32 check: the file is corrupt", source=path, key=name,
+                        fix="copy or regenerate the file; results from it must not be used")
+
+
+def _check_finite(a: np.ndarray, name: str, source, row0: int = 0) -> None:
+    """NaN or inf in ``a`` refused, naming the first sample (:func:`_nonfinite_rows`)."""
+    bad = _nonfinite_rows(a)
+    if bad.size:
+        row = row0 + int(bad[0])
         raise DatasetError(f"member {name!r} contains NaN or infinite values (first at sample {row})", source=source,
                            key=name, fix="remove or repair the samples before writing the dataset")
 
@@ -468,17 +487,14 @@ def _verify_all(path: Path, members: list) -> None:
 
 def _verify_mapped(path: Path, name: str, a: np.ndarray, m) -> None:
     """CRC-32 and finiteness of a memory-mapped member, in one pass over the mapping."""
-    with open(path, "rb") as fh:
-        fh.seek(m.data_start)
-        crc = zlib.crc32(fh.read(m.array_offset - m.data_start))
+    crc = _header_crc(path, m)
     rows = max(1, _VERIFY_CHUNK // max(1, a.itemsize * (a.size // max(1, len(a)))))
     for r0 in range(0, len(a), rows):
         part = a[r0:r0 + rows]
         crc = zlib.crc32(part, crc)
         _check_finite(part, name, path, r0)
     if crc & 0xFFFFFFFF != m.crc:
-        raise DatasetError(f"member {name!r} fails its CRC-32 check: the file is corrupt", source=path, key=name,
-                           fix="copy or regenerate the file; results from it must not be used")
+        raise _crc_error(name, path)
 
 
 def _check_monotonic(t, source):
@@ -535,11 +551,7 @@ class _Checker:
 
     def _run(self):
         try:
-            crcs = []
-            for path, m in self.members:
-                with open(path, "rb") as fh:
-                    fh.seek(m.data_start)
-                    crcs.append(zlib.crc32(fh.read(m.array_offset - m.data_start)))
+            crcs = [_header_crc(path, m) for path, m in self.members]
             for r0 in range(0, self.n, self.BLOCK):
                 if self.stopped:
                     return
@@ -548,8 +560,9 @@ class _Checker:
                 for c, (k, a) in enumerate(zip(self.names, self.arrays)):
                     p = a[r0:r1]
                     crcs[c] = zlib.crc32(p, crcs[c])
-                    if p.dtype.kind == "f" and not math.isfinite(p.sum()) and not np.isfinite(p).all():  # sum: no copy
-                        found.append((k, r0 + np.flatnonzero(~np.isfinite(p).reshape(len(p), -1).all(axis=1))))
+                    bad = _nonfinite_rows(p)
+                    if bad.size:
+                        found.append((k, r0 + bad))
                 with self._cond:
                     for k, rows in found:
                         self.bad[k].append(rows)
@@ -637,9 +650,7 @@ def iter_chunks(data: ImuData, start: int = 0, stop: int | None = None, chunk: i
         checker.wait(n, crc=True)
         for k in mapped:
             if not checker.crc_ok[k]:
-                raise DatasetError(f"member {k!r} fails its CRC-32 check: the file is corrupt",
-                                   source=getattr(data, k)._rins_member[0], key=k,
-                                   fix="copy or regenerate the file; results from it must not be used")
+                raise _crc_error(k, getattr(data, k)._rins_member[0])
 
 
 # ----------------------------------------------------------------------------- docs

@@ -250,6 +250,7 @@ class TaskRunner:
         self.client = None
         self._cluster = None
         self._pool = None
+        self._scratch = None
         self._fork = False
 
     @property
@@ -304,15 +305,17 @@ class TaskRunner:
         log.setLevel(max(log.level, logging.ERROR))  # never louder than the caller set it (the CLI: CRITICAL)
         if self.scheduler in ("dask", "processes"):
             import tempfile
-            # the workers' scratch space in a folder of this run, removed on exit (Dask's own
-            # default, TMPDIR/dask-scratch-space, stays behind after every run)
+            from contextlib import ExitStack
+
             import dask
-            self._scratch = tempfile.TemporaryDirectory(prefix="rins-cal-dask-")
-            self._dask_tmp = dask.config.get("temporary-directory", None)   # restored on exit
-            dask.config.set({"temporary-directory": self._scratch.name})   # the scheduler's too
+            # the scheduler's and the workers' scratch space in a folder of this run, removed
+            # on exit with Dask's setting restored (Dask's own default,
+            # TMPDIR/dask-scratch-space, stays behind after every run)
+            self._scratch = ExitStack()
+            folder = self._scratch.enter_context(tempfile.TemporaryDirectory(prefix="rins-cal-dask-"))
+            self._scratch.enter_context(dask.config.set({"temporary-directory": folder}))
             self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                         processes=self.scheduler == "processes", dashboard_address=None,
-                                         local_directory=self._scratch.name)
+                                         processes=self.scheduler == "processes", dashboard_address=None)
             self.client = Client(self._cluster)
         else:
             try:
@@ -331,10 +334,8 @@ class TaskRunner:
             self.client.close()
         if self._cluster is not None:
             self._cluster.close()
-        if getattr(self, "_scratch", None) is not None:
-            import dask
-            dask.config.set({"temporary-directory": self._dask_tmp})
-            self._scratch.cleanup()
+        if self._scratch is not None:
+            self._scratch.close()
             self._scratch = None
         self.client = self._cluster = self._pool = None
 
