@@ -1,7 +1,60 @@
-"""Shared fixtures: the paper's scenario and its geomagnetic field (IGRF, computed once)."""
+"""Shared fixtures: the paper's scenario and its geomagnetic field (IGRF, computed once); and
+the check that a session leaves the temporary folder as it found it."""
+import fnmatch
+import os
+import tempfile
+import time
+
 import pytest
 
 from rins_cal.scenario import load_scenario
+
+#: what the project's code (``rins-cal-*``) and Dask (``dask-scratch-space``, ``dask-worker-space``)
+#: would leave in TMPDIR; pytest's own ``pytest-of-USER`` (it keeps the last 3 sessions) is not ours
+LEFTOVER_PATTERNS = ("rins-cal-*", "dask-*")
+_TMP_KEY = pytest.StashKey[tuple]()
+
+
+def _ours(folder: str) -> set[str]:
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return set()
+    return {n for n in names if any(fnmatch.fnmatch(n, p) for p in LEFTOVER_PATTERNS)}
+
+
+def pytest_sessionstart(session):
+    """Note what is in TMPDIR before collection (a module may make folders when imported)."""
+    folder = tempfile.gettempdir()
+    session.config.stash[_TMP_KEY] = (folder, _ours(folder), time.time())
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Fail the session if it left a ``rins-cal-*`` or ``dask-*`` entry in TMPDIR (tests write
+    in ``tmp_path``; the code removes its scratch folders). An entry made during the session by
+    another rins-cal or Dask process on the same machine would be reported too: the message
+    says so."""
+    folder, before, t0 = session.config.stash[_TMP_KEY]
+    new = []
+    for name in sorted(_ours(folder) - before):
+        try:
+            if os.stat(os.path.join(folder, name)).st_ctime >= t0 - 1.0:
+                new.append(name)
+        except OSError:          # gone again: removed by whoever made it
+            pass
+    if new:
+        tr = session.config.pluginmanager.get_plugin("terminalreporter")
+        msg = (f"the test session left {len(new)} entr{'y' if len(new) == 1 else 'ies'} in {folder}: "
+               f"{', '.join(new)} (a test should write in tmp_path, the code remove its scratch folders; "
+               "or another rins-cal/Dask process ran at the same time)")
+        if tr is not None:
+            tr.ensure_newline()
+            tr.write_line(msg, red=True, bold=True)
+        else:
+            print(msg)
+        if session.exitstatus == pytest.ExitCode.OK:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
 
 
 @pytest.fixture(scope="session")

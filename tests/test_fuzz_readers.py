@@ -19,7 +19,6 @@ import datetime as dt
 import json
 import math
 import os
-import tempfile
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -216,7 +215,14 @@ def npz_files(draw, seeds: list[Path]) -> bytes:
 
 
 # ------------------------------------------------------------------ seed files made by the project's writers
-_SEEDS = Path(tempfile.mkdtemp(prefix="rins-cal-fuzz-seeds-"))
+#: the folder of the seed files (under pytest's own temporary folder, set by :func:`_seed_folder`)
+_SEEDS = Path()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _seed_folder(tmp_path_factory):
+    global _SEEDS
+    _SEEDS = tmp_path_factory.mktemp("fuzz-seeds")
 
 
 def _dataset_seed() -> list[Path]:
@@ -337,12 +343,12 @@ def _available(name: str) -> bool:
     return name not in _NEEDS or importlib.util.find_spec(_NEEDS[name]) is not None
 
 
-def _fuzz(name: str, examples: int) -> None:
+def _fuzz(name: str, examples: int, work: Path) -> None:
+    """``examples`` mutated files for reader ``name``, written in ``work`` (a failing one is kept there)."""
     if not _available(name):
         pytest.skip(f"the {name} reader ({_NEEDS[name]}) is not in this tree")
     read, kind, seeds = READERS[name]
     seed_files = seeds()
-    work = Path(tempfile.mkdtemp(prefix=f"rins-cal-fuzz-{name}-"))
     path = work / f"input{_SUFFIX[kind]}"
 
     @settings(max_examples=examples, deadline=None, database=None, derandomize=examples <= FAST_EXAMPLES,
@@ -364,18 +370,18 @@ def _fuzz(name: str, examples: int) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(READERS))
-def test_reader_fuzz(name, request):
+def test_reader_fuzz(name, request, tmp_path):
     if name == "calibration" and not _SHIPPED_CALIBRATION:
         _SHIPPED_CALIBRATION.append(request.getfixturevalue("shipped_calibration"))
-    _fuzz(name, FAST_EXAMPLES)
+    _fuzz(name, FAST_EXAMPLES, tmp_path)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(READERS))
-def test_reader_fuzz_long(name, request):
+def test_reader_fuzz_long(name, request, tmp_path):
     if name == "calibration" and not _SHIPPED_CALIBRATION:
         _SHIPPED_CALIBRATION.append(request.getfixturevalue("shipped_calibration"))
-    _fuzz(name, SLOW_EXAMPLES)
+    _fuzz(name, SLOW_EXAMPLES, tmp_path)
 
 
 def test_seed_files_are_valid():

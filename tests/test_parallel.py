@@ -38,11 +38,14 @@ def test_bit_identical_across_schedulers(short, ref, sched, workers):
         _same(ref, run_budget(short, runner=tr, **KW), sched)
 
 
-def test_local_cluster_of_processes_by_address(short, ref):
+def test_local_cluster_of_processes_by_address(short, ref, tmp_path):
     """A LocalCluster of 2 worker processes, reached as an existing cluster by its tcp address."""
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    import dask
+    # the cluster's scratch space in the test's folder (Dask's default, TMPDIR/dask-scratch-space, stays behind)
+    with dask.config.set({"temporary-directory": str(tmp_path)}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://")
         with TaskRunner(cluster.scheduler_address) as tr:
             assert tr.is_remote and "2 workers" in tr.description
