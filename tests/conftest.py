@@ -2,8 +2,11 @@
 the check that a session leaves the temporary folder as it found it."""
 import fnmatch
 import os
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -29,11 +32,40 @@ def pytest_sessionstart(session):
     session.config.stash[_TMP_KEY] = (folder, _ours(folder), time.time())
 
 
+#: a session of at least this many tests on a cold numba cache starts ``warm_numba.py``
+WARMUP_MIN_TESTS = 200
+_WARMUP_KEY = pytest.StashKey[subprocess.Popen]()
+
+
+def pytest_collection_finish(session):
+    """On a cold numba cache (a clean clone: every kernel compiled in this one process, about
+    half the suite's time on 2 cores) compile the kernels the later tests need in a second
+    process (``tests/warm_numba.py``), written to the cache the tests then read. Only for a
+    large session; ``RINS_CAL_TEST_WARMUP=0`` turns it off."""
+    root = Path(__file__).resolve().parents[1]
+    cold = not list((root / "rins_cal" / "__pycache__").glob("kinematics.cheb_kernel-*.nbi"))
+    if (not cold or len(session.items) < WARMUP_MIN_TESTS or os.environ.get("RINS_CAL_TEST_WARMUP", "1") == "0"
+            or session.config.option.collectonly):
+        return
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")])))
+    session.config.stash[_WARMUP_KEY] = subprocess.Popen(
+        [sys.executable, str(root / "tests" / "warm_numba.py")], cwd=root, env=env,
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def pytest_sessionfinish(session, exitstatus):
-    """Fail the session if it left a ``rins-cal-*`` or ``dask-*`` entry in TMPDIR (tests write
-    in ``tmp_path``; the code removes its scratch folders). An entry made during the session by
-    another rins-cal or Dask process on the same machine would be reported too: the message
-    says so."""
+    """Stop the warm-up process if it still runs. Fail the session if it left a ``rins-cal-*``
+    or ``dask-*`` entry in TMPDIR (tests write in ``tmp_path``; the code removes its scratch
+    folders). An entry made during the session by another rins-cal or Dask process on the
+    same machine would be reported too: the message says so."""
+    warm = session.config.stash.get(_WARMUP_KEY, None)
+    if warm is not None and warm.poll() is None:
+        warm.terminate()
+        try:
+            warm.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            warm.kill()
+            warm.wait()
     folder, before, t0 = session.config.stash[_TMP_KEY]
     new = []
     for name in sorted(_ours(folder) - before):
@@ -54,7 +86,6 @@ def pytest_sessionfinish(session, exitstatus):
             print(msg)
         if session.exitstatus == pytest.ExitCode.OK:
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
-
 
 
 @pytest.fixture(scope="session")
