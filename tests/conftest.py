@@ -5,7 +5,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import pytest
@@ -18,7 +17,7 @@ LEFTOVER_PATTERNS = ("rins-cal-*", "dask-*")
 _TMP_KEY = pytest.StashKey[tuple]()
 
 
-def _ours(folder: str) -> set[str]:
+def _ours(folder) -> set[str]:
     try:
         names = os.listdir(folder)
     except OSError:
@@ -26,10 +25,40 @@ def _ours(folder: str) -> set[str]:
     return {n for n in names if any(fnmatch.fnmatch(n, p) for p in LEFTOVER_PATTERNS)}
 
 
+def _leftovers(folder, names, when: str) -> str:
+    return (f"the test session left {len(names)} entr{'y' if len(names) == 1 else 'ies'} in {folder} ({when}): "
+            f"{', '.join(sorted(names))} (a test writes in tmp_path, the code removes its scratch folders)")
+
+
 def pytest_sessionstart(session):
-    """Note what is in TMPDIR before collection (a module may make folders when imported)."""
+    """Note what is in TMPDIR before collection: a test module must not make folders there
+    when imported (checked at the end of collection, a window of seconds, so another process
+    on the machine rarely shows up in it; the tests themselves run with a TMPDIR of their own,
+    see :func:`_session_tmpdir`)."""
     folder = tempfile.gettempdir()
-    session.config.stash[_TMP_KEY] = (folder, _ours(folder), time.time())
+    session.config.stash[_TMP_KEY] = (folder, _ours(folder))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_tmpdir(tmp_path_factory):
+    """TMPDIR of the session (inherited by the commands the tests start): a folder inside
+    pytest's own session folder, checked at the end for what the code (``rins-cal-*``) or
+    Dask (``dask-*``) left there instead of removing it. The machine's TMPDIR stays as it was,
+    and what other processes do there meanwhile cannot be mistaken for a leak."""
+    folder = tmp_path_factory.mktemp("TMPDIR", numbered=False)
+    old_env, old_tempdir = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"], tempfile.tempdir = str(folder), None
+    try:
+        yield folder
+    finally:
+        if old_env is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = old_env
+        tempfile.tempdir = old_tempdir
+    left = _ours(folder)
+    if left:
+        pytest.fail(_leftovers(folder, left, "while the tests ran"), pytrace=False)
 
 
 #: a session of at least this many tests on a cold numba cache starts ``warm_numba.py``
@@ -42,6 +71,10 @@ def pytest_collection_finish(session):
     half the suite's time on 2 cores) compile the kernels the later tests need in a second
     process (``tests/warm_numba.py``), written to the cache the tests then read. Only for a
     large session; ``RINS_CAL_TEST_WARMUP=0`` turns it off."""
+    folder, before = session.config.stash[_TMP_KEY]
+    made = _ours(folder) - before
+    session.config.stash[_TMP_KEY] = (folder, before, _leftovers(folder, made, "when the test modules were imported")
+                                      if made else None)
     root = Path(__file__).resolve().parents[1]
     cold = not list((root / "rins_cal" / "__pycache__").glob("kinematics.cheb_kernel-*.nbi"))
     if (not cold or len(session.items) < WARMUP_MIN_TESTS or os.environ.get("RINS_CAL_TEST_WARMUP", "1") == "0"
@@ -54,10 +87,8 @@ def pytest_collection_finish(session):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    """Stop the warm-up process if it still runs. Fail the session if it left a ``rins-cal-*``
-    or ``dask-*`` entry in TMPDIR (tests write in ``tmp_path``; the code removes its scratch
-    folders). An entry made during the session by another rins-cal or Dask process on the
-    same machine would be reported too: the message says so."""
+    """Stop the warm-up process if it still runs; fail the session if its test modules made
+    folders in TMPDIR when imported."""
     warm = session.config.stash.get(_WARMUP_KEY, None)
     if warm is not None and warm.poll() is None:
         warm.terminate()
@@ -66,24 +97,12 @@ def pytest_sessionfinish(session, exitstatus):
         except subprocess.TimeoutExpired:
             warm.kill()
             warm.wait()
-    folder, before, t0 = session.config.stash[_TMP_KEY]
-    new = []
-    for name in sorted(_ours(folder) - before):
-        try:
-            if os.stat(os.path.join(folder, name)).st_ctime >= t0 - 1.0:
-                new.append(name)
-        except OSError:          # gone again: removed by whoever made it
-            pass
-    if new:
+    state = session.config.stash.get(_TMP_KEY, None)
+    if state is not None and len(state) == 3 and state[2]:
         tr = session.config.pluginmanager.get_plugin("terminalreporter")
-        msg = (f"the test session left {len(new)} entr{'y' if len(new) == 1 else 'ies'} in {folder}: "
-               f"{', '.join(new)} (a test should write in tmp_path, the code remove its scratch folders; "
-               "or another rins-cal/Dask process ran at the same time)")
         if tr is not None:
             tr.ensure_newline()
-            tr.write_line(msg, red=True, bold=True)
-        else:
-            print(msg)
+            tr.write_line(state[2], red=True, bold=True)
         if session.exitstatus == pytest.ExitCode.OK:
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
