@@ -35,9 +35,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from rins_cal.jit import numba
 from rins_cal.config import InputError
 from rins_cal.earth import Site
 from rins_cal.scheme import Timeline

@@ -23,8 +23,9 @@ import sys
 import types
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from rins_cal.jit import numba
 
 
 def _import_kalman_filter():

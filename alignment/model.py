@@ -42,10 +42,10 @@ import math
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 
-import numba
 import numpy as np
 from scipy.linalg import expm
 
+from rins_cal.jit import numba
 from rins_cal import units
 from rins_cal.earth import Site, principal_radii
 from rins_cal.rotation import skew

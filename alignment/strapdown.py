@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from rins_cal.jit import numba
 
 __all__ = ["strapdown_block", "quat_to_dcm", "correct_attitude"]
 

@@ -78,9 +78,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
-import numba
 import numpy as np
 
+from .jit import numba
 from . import units
 from .config import InputError
 

@@ -86,9 +86,9 @@ import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import numba
 import numpy as np
 
+from .jit import numba
 from . import earth
 from .rotation import mat_to_quat
 from .processes import innovation_step, triad_kernel, triad_kernel_gains

@@ -64,9 +64,9 @@ import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
-import numba
 import numpy as np
 
+from .jit import numba
 from . import earth, units
 from .rotation import _quat_to_rotvec, mat_to_quat, quat_to_mat, rotvec_to_mat
 from .simulate import ImuData

@@ -71,13 +71,13 @@ import math
 from dataclasses import dataclass, field
 from decimal import Decimal, localcontext
 
-import numba
 import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
            "quantise", "quantise_dithered", "triad_kernel", "triad_kernel_gains", "innovation_step", "finish_axis",
            "draw_block", "DRAW_BLOCK", "QUANTISERS"]
 
+from .jit import numba  # noqa: E402
 from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 
 

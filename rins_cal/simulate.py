@@ -38,9 +38,9 @@ import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from .jit import numba
 from .rotation import mat_to_quat
 from .scenario import Scenario
 from .config import provenance

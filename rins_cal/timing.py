@@ -13,8 +13,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from .jit import numba
 
 __all__ = ["Timing", "TimingState"]
 

@@ -27,9 +27,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from .jit import numba
 from .kinematics import _wobble_from_channels
 from .motion import BaseState
 from .rotation import AXES, axis_rotation

@@ -35,7 +35,7 @@ def _kernel():
     """The compiled kernel, made on first use (numba, cache=True): importing this module (as
     ``rins_cal.fit`` does) costs no numba start-up, which ``rins-cal fit`` does not need."""
     if not _KERNEL:
-        import numba
+        from ..jit import numba
         _KERNEL.append(numba.njit(cache=True)(_compensate_kernel_py))
     return _KERNEL[0]
 

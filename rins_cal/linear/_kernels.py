@@ -3,8 +3,9 @@ and of the processes (:mod:`.process`). Imported at their first use: a budget on
 engine needs none of them (the white-noise paths: :mod:`.recursion`)."""
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from ..jit import numba
 
 
 @numba.njit(cache=True, nogil=True)

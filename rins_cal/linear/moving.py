@@ -45,9 +45,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from ..jit import numba
 from .. import earth
 from ..sensors import N_PARAMS, OFFDIAG, PARAM_BLOCKS, SensorErrors, to_vector
 from .engine import ErrorHistory, NoiseCovariance, Sensitivity

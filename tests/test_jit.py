@@ -1,0 +1,62 @@
+"""rins_cal.jit: numba's first compile without scipy.linalg's package import (issue 13, the
+fresh ``rins-cal navigate``), numba's BLAS and LAPACK still working, and a later
+``import scipy.linalg`` as usual."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_FRESH = r"""
+import sys
+import numpy as np
+from rins_cal.navigate import navigate
+from rins_cal.scenario import load_scenario
+from rins_cal.simulate import simulate
+res = navigate(simulate(load_scenario("jo2023"), duration=120.0))    # the kernels' first dispatch
+print("after navigate:", "scipy.linalg" in sys.modules, np.isfinite(res.trms))
+from rins_cal.jit import numba
+
+@numba.njit                                      # not cached: compiled here, BLAS and LAPACK called
+def products(a, b):
+    return np.dot(a, b), np.linalg.solve(a, b)
+
+a = np.random.default_rng(4).standard_normal((5, 5)) + 5 * np.eye(5)
+b = np.random.default_rng(5).standard_normal((5, 3))
+x, y = products(a, b)
+print("blas lapack:", np.allclose(x, a @ b, rtol=1e-13), np.allclose(a @ y, b, rtol=1e-12))
+import scipy.linalg
+from scipy.linalg import expm
+print("bound:", scipy.linalg.cython_blas is sys.modules["scipy.linalg.cython_blas"],
+      scipy.linalg.cython_lapack is sys.modules["scipy.linalg.cython_lapack"],
+      np.allclose(expm(np.diag([0.0, np.log(2.0)])), np.diag([1.0, 2.0])))
+"""
+
+
+def test_first_compile_imports_no_scipy_linalg_and_blas_still_works():
+    out = subprocess.run([sys.executable, "-c", _FRESH], env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                         capture_output=True, text=True, check=True).stdout
+    assert "after navigate: False True" in out, out
+    assert "blas lapack: True True" in out, out
+    assert "bound: True True True" in out, out
+
+
+def test_nothing_done_where_scipy_linalg_is_imported():
+    import scipy.linalg  # noqa: F401
+    from rins_cal import jit
+
+    before = list(sys.meta_path)
+    assert jit.preload_blas() is False
+    assert sys.meta_path == before
+
+
+@pytest.mark.parametrize("name", ["cython_blas", "cython_lapack"])
+def test_preloaded_module_is_scipys_extension(name):
+    code = (f"import sys; import rins_cal.jit; m = sys.modules['scipy.linalg.{name}']; "
+            "print(m.__name__, m.__file__.endswith(('.so', '.pyd')), hasattr(m, '__pyx_capi__'))")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out == [f"scipy.linalg.{name}", "True", "True"]
