@@ -89,6 +89,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .jit import numba
+from .pcg import fill
 from . import earth
 from .rotation import mat_to_quat
 from .processes import innovation_step, triad_kernel, triad_kernel_gains
@@ -492,10 +493,12 @@ NOISE_BATCH = 512
 
 @numba.njit(cache=True, nogil=True)
 def _draw_normals(rng, sigma, out, n):
-    """``out[:n]`` = sigma times the generator's next n standard normals, in order (0 if sigma is 0: none drawn)."""
+    """``out[:n]`` = sigma times the generator's next n standard normals, in order (0 if sigma is 0: none drawn).
+    ``rng``: a Generator or its state array (:func:`rins_cal.pcg.stream`)."""
     if sigma > 0.0:
+        fill(rng, True, out, n)
         for i in range(n):
-            out[i] = rng.standard_normal() * sigma
+            out[i] = out[i] * sigma
     else:
         for i in range(n):
             out[i] = 0.0

@@ -78,6 +78,7 @@ __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "Tri
            "draw_block", "DRAW_BLOCK", "QUANTISERS"]
 
 from .jit import numba  # noqa: E402
+from .pcg import fill  # noqa: E402
 from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 
 
@@ -293,13 +294,10 @@ DRAW_BLOCK = 256
 
 @numba.njit(cache=True, nogil=True)
 def draw_block(rng, normal, out, n):
-    """``n`` numbers of ``rng`` into ``out`` in stream order: standard normals or uniforms."""
-    if normal:
-        for i in range(n):
-            out[i] = rng.standard_normal()
-    else:
-        for i in range(n):
-            out[i] = rng.random()
+    """``n`` numbers of ``rng`` into ``out`` in stream order: standard normals or uniforms.
+    ``rng``: a Generator, or its state array (:func:`rins_cal.pcg.stream`: the same numbers,
+    the draws inlined)."""
+    fill(rng, normal, out, n)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

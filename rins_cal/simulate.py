@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .jit import numba
+from . import pcg
 from .rotation import mat_to_quat
 from .scenario import Scenario
 from .config import provenance
@@ -737,9 +738,9 @@ class _Triad:
     proc: TriadProcess
     state: ProcessState
     coef: np.ndarray
-    rng: np.random.Generator
+    rng: np.ndarray | np.random.Generator        # a stream as the kernels take it (rins_cal.pcg.stream)
     dithered: bool
-    rng_dither: np.random.Generator
+    rng_dither: np.ndarray | np.random.Generator
     gm0: np.ndarray
     remainder0: np.ndarray
 
@@ -1001,8 +1002,10 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     seg_labels = timeline.label.astype(np.int8)
     seg_turn = timeline.turn.astype(np.int16)
     # one stream per sensor triad, so the realisation does not depend on the chunk size
-    rng_g = run_rng(scenario.seed, run, NOISE_STREAM)
-    rng_a = run_rng(scenario.seed, run, NOISE_STREAM + 1)
+    # (each stream a kernel draws from goes in as its PCG64 state, rins_cal.pcg: numpy's numbers,
+    # the draws inlined)
+    rng_g = pcg.stream(run_rng(scenario.seed, run, NOISE_STREAM))
+    rng_a = pcg.stream(run_rng(scenario.seed, run, NOISE_STREAM + 1))
     # bias instability and rate random walk (rins_cal.processes): the turn-on Gauss-Markov state
     # is drawn from its own stream, the outputs in the innovations form from the white noise's
     proc_g = TriadProcess.of(errors.gyro_bi_sigma, errors.gyro_bi_tau, errors.gyro_rrw, errors.gyro_quantum, dt)
@@ -1020,7 +1023,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if proc.quantum > 0:
             st.remainder = proc.quantum * run_rng(scenario.seed, run, STREAMS[f"{name}_quantiser_phase"]).random(3)
         triads.append(_Triad(proc, st, proc.innovations(white), rng_w, quantiser == "dithered",
-                             run_rng(scenario.seed, run, STREAMS[f"{name}_dither"]), st.gm.copy(),
+                             pcg.stream(run_rng(scenario.seed, run, STREAMS[f"{name}_dither"])), st.gm.copy(),
                              st.remainder.copy()))
     # a triad with processes or a quantiser is finished by rins_cal.processes (its white noise
     # too); the ideal kernels then draw none for it
@@ -1032,7 +1035,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     encoder = None
     if turntable is not None and turntable.encoder:
         enc_tabs = _phase_tables(timeline)
-        rng_enc = run_rng(scenario.seed, run, STREAMS["encoder_noise"])
+        rng_enc = pcg.stream(run_rng(scenario.seed, run, STREAMS["encoder_noise"]))
         enc_state = np.zeros(1, dtype=np.int64)
         enc_args = (dt, timeline.t0, timeline.gimbal0, timeline.gimbal_axis, timeline.gimbal_sign, *enc_tabs,
                     timeline.rate, np.asarray(turntable.encoder_offset, dtype=float), turntable.encoder_noise,
@@ -1040,7 +1043,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     turntable.encoder_counts)
     tstate = None
     if timing is not None and timing.active:
-        tstate = TimingState(timing, dt, run_rng(scenario.seed, run, STREAMS["time_stamp_jitter"]),
+        tstate = TimingState(timing, dt, pcg.stream(run_rng(scenario.seed, run, STREAMS["time_stamp_jitter"])),
                              run_rng(scenario.seed, run, STREAMS["dropped_samples"]))
     # the paper's thermal reading (rins_cal.thermal_paper): a per-sample term added outside the kernel
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \

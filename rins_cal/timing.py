@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .jit import numba
+from .pcg import fill
 
 __all__ = ["Timing", "TimingState"]
 
@@ -51,7 +52,9 @@ class Timing:
 class TimingState:
     """Draws time stamps and losses chunk by chunk from two streams (independent of the chunk)."""
 
-    def __init__(self, timing: Timing, dt: float, rng_jitter: np.random.Generator, rng_drop: np.random.Generator):
+    def __init__(self, timing: Timing, dt: float, rng_jitter, rng_drop: np.random.Generator):
+        """``rng_jitter``: a Generator, or its state array (:func:`rins_cal.pcg.stream`) for the
+        compiled stamps; ``rng_drop``: a Generator (numpy draws the gaps)."""
         self.timing = timing
         self.dt = dt
         self.rng_jitter = rng_jitter
@@ -97,12 +100,23 @@ class TimingState:
                 self.next_drop += self._gap()
 
 
+#: uniforms :func:`_stamps` draws at a time
+_STAMP_BLOCK = 256
+
+
 @numba.njit(cache=True, nogil=True)
 def _stamps(k0, dt, jitter, rng, out):
     """``(k0 + j + 1) dt`` plus ``jitter (u - 0.5)``, u of ``rng.random()`` (numpy's numbers,
-    one a sample; none drawn without jitter)."""
-    for j in range(out.shape[0]):
-        t = (k0 + j + 1.0) * dt
+    one a sample; none drawn without jitter). ``rng``: a Generator or its state array
+    (:func:`rins_cal.pcg.stream`), drawn :data:`_STAMP_BLOCK` at a time."""
+    u = np.zeros(_STAMP_BLOCK)
+    m = out.shape[0]
+    for j0 in range(0, m, _STAMP_BLOCK):
+        nb = min(_STAMP_BLOCK, m - j0)
         if jitter > 0.0:
-            t += jitter * (rng.random() - 0.5)
-        out[j] = t
+            fill(rng, False, u, nb)
+        for jj in range(nb):
+            t = (k0 + j0 + jj + 1.0) * dt
+            if jitter > 0.0:
+                t += jitter * (u[jj] - 0.5)
+            out[j0 + jj] = t

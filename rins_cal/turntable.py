@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .jit import numba
+from .pcg import fill
 from .kinematics import _wobble_from_channels
 from .motion import BaseState
 from .rotation import AXES, axis_rotation
@@ -235,6 +236,33 @@ def apply_gimbal_geometry(timeline, turntable: Turntable):
 
 #: readings a block of the encoder's noise draws covers
 _ENCODER_BLOCK = 256
+#: the relative margin of the encoder's rounding by multiplication: v (1 / resolution) and
+#: v / resolution differ by a few units in the last place (1e-15 = 4.5 2^-52 of the value), so
+#: farther than this from a rounding boundary both round to the same count
+_ROUND_MARGIN = 1e-15
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def encoder_count(v, resolution, inv_res, counts):
+    """The whole count of an angle ``v`` (rad) read by an encoder of ``counts`` counts a turn
+    (``resolution`` = 2 pi / counts, ``inv_res`` = 1 / resolution), wrapped to (-N/2, N/2]:
+    ``floor(v / resolution + 0.5)`` modulo N, to the bit. The count comes from a
+    multiplication by ``inv_res`` unless it lies within :data:`_ROUND_MARGIN` of a rounding
+    boundary, where the division decides; one turn below zero is brought into [0, N) by one
+    addition (the floor of cnt / N is -1 there)."""
+    y = v * inv_res + 0.5
+    cnt = math.floor(y)
+    frac = y - cnt
+    tol = _ROUND_MARGIN * abs(y)
+    if not (tol < frac < 1.0 - tol):
+        cnt = math.floor(v / resolution + 0.5)
+    if cnt < 0 and cnt >= -counts:
+        cnt += counts
+    elif cnt < 0 or cnt >= counts:                    # else floor(cnt / N) is 0
+        cnt -= counts * math.floor(cnt / counts)      # [0, N)
+    if cnt > 0.5 * counts:
+        cnt -= counts
+    return cnt
 
 
 @numba.njit(cache=True, nogil=True)
@@ -251,10 +279,11 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
     # costs more than the draw)
     nblk = _ENCODER_BLOCK
     z = np.zeros(2 * nblk)
+    inv_res = 1.0 / resolution if resolution > 0.0 else 0.0
     for j in range(out.shape[0]):
         if noise > 0.0 and j % nblk == 0:
             nz = min(nblk, out.shape[0] - j)
-            z[:2 * nz] = rng.standard_normal(2 * nz)
+            fill(rng, True, z, 2 * nz)
         tb = (k0 + j + 1) * dt
         while seg + 1 < nseg and t0s[seg + 1] <= tb:
             seg += 1
@@ -284,13 +313,7 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
             if noise > 0.0:
                 v += noise * z[2 * (j % nblk) + c]
             if resolution > 0.0:
-                # whole counts of 2 pi / N, wrapped to (-N/2, N/2]
-                cnt = math.floor(v / resolution + 0.5)
-                if cnt < 0.0 or cnt >= counts:                    # else floor(cnt / N) is 0
-                    cnt -= counts * math.floor(cnt / counts)      # [0, N)
-                if cnt > 0.5 * counts:
-                    cnt -= counts
-                v = cnt * resolution
+                v = encoder_count(v, resolution, inv_res, counts) * resolution
             else:
                 v = v - two_pi * math.floor((v + math.pi) / two_pi)
                 if v <= -math.pi:
