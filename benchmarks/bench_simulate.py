@@ -28,10 +28,12 @@ kinematics of ``rins_cal.moving_truth.ideal_increments`` (what ``simulate --moti
 before), timed on the first tenth of the run and scaled.
 
 Floors measured in the same run: the normal draws alone, with the simulator's own draws
-(numba's scalar ``standard_normal``, bit-identical to numpy's): 6 a sample (both white
-noises) and 18 (what white noise, Gauss-Markov and random walk on both triads took when each
-process state was drawn: the floor of the former "every new error" path), and case (a)'s own
-draws (6 normals for the sensors, 2 for the encoder, 1 uniform for the jitter a sample). The
+(rins_cal.pcg: numpy's PCG64 and ziggurat inlined, bit-identical to numpy's): 6 a sample
+(both white noises) and case (a)'s own draws (6 normals for the sensors, 2 for the encoder,
+1 uniform for the jitter a sample); and, as references, numba calling the Generator a number
+at a time (the simulator's draws before rins_cal.pcg), 6 and 18 a sample (18: what white
+noise, Gauss-Markov and random walk on both triads took when each process state was drawn,
+the floor of the former "every new error" path). The
 closed form runs as three chains of steps on two threads (``threads=2``, rins_cal.simulate):
 the gyro lane (ideal angle increments, attitude, gyro noise, processes and quantiser, time
 stamps), the accelerometer lane (ideal velocity increments, labels, accelerometer noise,
@@ -244,10 +246,13 @@ def main(argv=None):
 
     import numba
 
+    from rins_cal import pcg
+
     floors = {}
 
     @numba.njit(nogil=True)
     def _draws(rng, k, out):
+        # numba calling the Generator, a number at a time (the simulator's draws before rins_cal.pcg)
         for i in range(out.shape[0]):
             acc = 0.0
             for _ in range(k):
@@ -255,26 +260,40 @@ def main(argv=None):
             out[i] = acc
 
     @numba.njit(nogil=True)
-    def _draws_a(rng, out):
-        for i in range(out.shape[0]):
-            acc = 0.0
-            for _ in range(8):
-                acc += rng.standard_normal()
-            out[i] = acc + rng.random()
+    def _draws_pcg(st, k, u, out):
+        # the simulator's draws: rins_cal.pcg, blocks of 256 samples, k normals and u uniforms a sample
+        z = np.empty(256 * k)
+        v = np.empty(256 * max(u, 1))
+        for i0 in range(0, out.shape[0], 256):
+            nb = min(256, out.shape[0] - i0)
+            pcg.fill(st, True, z, k * nb)
+            if u:
+                pcg.fill(st, False, v, u * nb)
+            for i in range(nb):
+                acc = 0.0
+                for c in range(k):
+                    acc += z[k * i + c]
+                out[i0 + i] = acc + (v[i] if u else 0.0)
 
     sink = np.empty(n)
+    fresh = lambda: pcg.stream(run_rng(preset.seed, 0, NOISE_STREAM))  # noqa: E731
     _draws(run_rng(preset.seed, 0, NOISE_STREAM), 1, sink[:10])
-    _draws_a(run_rng(preset.seed, 0, NOISE_STREAM), sink[:10])
-    _t = best_of(lambda: _draws_a(run_rng(preset.seed, 0, NOISE_STREAM), sink), args.repeat)
+    _draws_pcg(fresh(), 8, 1, sink[:10])
+    _draws_pcg(fresh(), 6, 0, sink[:10])
+    _t = best_of(lambda: _draws_pcg(fresh(), 8, 1, sink), args.repeat)
     floors["a"] = _t.wall
-    print(f"| floor: case (a)'s draws alone (8 normals and 1 uniform a sample), one thread | "
+    print(f"| floor: case (a)'s draws alone (8 normals and 1 uniform a sample, rins_cal.pcg as the simulator), one "
+          f"thread | {n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
+    _t = best_of(lambda: _draws_pcg(fresh(), 6, 0, sink), args.repeat)
+    floors[6] = _t.wall
+    print(f"| floor: the simulator's normal draws alone (rins_cal.pcg), 6 a sample, one thread | "
           f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
     for k in (6, 18):
         _t = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
         wall_k, cpu_k = _t.wall, _t.cpu
-        floors[k] = wall_k
-        print(f"| floor: the simulator's normal draws alone, {k} a sample, one thread | {n / wall_k / 1e6:.2f} M | "
-              f"{n / cpu_k / 1e6:.2f} M | {wall_k:.3f} s |")
+        floors[f"gen{k}"] = wall_k
+        print(f"| reference: numba calling the Generator (the former draws), {k} normals a sample, one thread | "
+              f"{n / wall_k / 1e6:.2f} M | {n / cpu_k / 1e6:.2f} M | {wall_k:.3f} s |")
 
     _t = best_of(noise_only, args.repeat)
     wall_ref, cpu_ref = _t.wall, _t.cpu
@@ -337,9 +356,10 @@ def main(argv=None):
         w = rows[label][0]
         print(f"{label}: {w_np / w:.1f}x faster than the numpy dense kinematics; target 5 M samples/s: "
               f"{'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
-    print(f"floors, one thread: 18 normal draws a sample (the former every-new-error path's) "
-          f"{n / floors[18] / 1e6:.2f} M samples/s, 6 (the sensors' draws now) {n / floors[6] / 1e6:.2f} M; "
-          f"case (a) against the 18-draw floor on one thread: {floors[18] / rows[real_cases[0][0]][0]:.2f}x")
+    print(f"floors, one thread: 6 normal draws a sample {n / floors[6] / 1e6:.2f} M samples/s inlined (rins_cal.pcg), "
+          f"{n / floors['gen6'] / 1e6:.2f} M calling the Generator ({floors['gen6'] / floors[6]:.2f}x the time); "
+          f"18 normals (the former every-new-error path's) calling the Generator {n / floors['gen18'] / 1e6:.2f} M; "
+          f"case (a) against that 18-draw floor: {floors['gen18'] / rows[real_cases[0][0]][0]:.2f}x")
     print(f"load average during the run: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
 
 if __name__ == "__main__":
