@@ -69,7 +69,7 @@ import numpy as np
 from .jit import numba
 from . import earth, units
 from .rotation import _quat_to_rotvec, mat_to_quat, quat_to_mat, rotvec_to_mat
-from .simulate import ImuData
+from .imudata import ImuData       # not .simulate: reading and navigating a dataset need no simulator
 from .dataset import iter_chunks
 
 __all__ = ["NavState", "NavResult", "initial_state", "navigate", "navigate_reference", "trms_over_runs",
