@@ -60,3 +60,13 @@ def test_preloaded_module_is_scipys_extension(name):
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          capture_output=True, text=True, check=True).stdout.split()
     assert out == [f"scipy.linalg.{name}", "True", "True"]
+
+
+def test_navigate_imports_no_simulator():
+    """A fresh ``rins-cal navigate`` reads and navigates a dataset without the simulator's modules."""
+    code = ("import sys; import rins_cal.cli.navigate, rins_cal.navigate; "
+            "print(sorted(m for m in ('rins_cal.simulate', 'rins_cal.kinematics', 'rins_cal.processes', 'scipy.linalg')"
+            " if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
