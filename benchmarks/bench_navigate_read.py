@@ -15,7 +15,8 @@ Simulates the dataset (not timed) and writes it, then measures in one run:
   target: within 1.5x of kernel + floor;
 * the former reading, for comparison: ``read_dataset`` of every member in full;
 * the fresh command ``rins-cal navigate DATASET`` and the bare start-up of a Python that
-  imports the command's module.
+  imports the command's module; beside it, the same start-up importing scipy.linalg's package
+  too, which numba's first compile imported before :mod:`rins_cal.jit` (its BLAS check).
 
 The temporary folder is removed at the end.
 """
@@ -75,8 +76,8 @@ def main(argv=None) -> int:
         full = read_dataset(p)
         t_full = time.perf_counter() - t
         del full
-        fresh, start = [], []
-        for _ in range(2):                 # best of 2, alternating
+        fresh, start, start_sl = [], [], []
+        for _ in range(3):                 # best of 3, alternating
             t = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "rins_cal.cli", "navigate", str(p)], capture_output=True,
                                text=True)
@@ -84,7 +85,12 @@ def main(argv=None) -> int:
             t = time.perf_counter()
             subprocess.run([sys.executable, "-c", "import rins_cal.cli.navigate, rins_cal.navigate"], check=True)
             start.append(time.perf_counter() - t)
-        t_fresh, t_start = min(fresh), min(start)
+            # what numba's first compile imported before rins_cal.jit: scipy.linalg's package
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "import rins_cal.cli.navigate, rins_cal.navigate, scipy.linalg"],
+                           check=True)
+            start_sl.append(time.perf_counter() - t)
+        t_fresh, t_start, t_sl = min(fresh), min(start), min(start_sl)
         size = p.stat().st_size
     floor = t_kernel + t_floor
     print(f"dataset: {a.hours:g} h at 100 Hz, {n} samples, {size / 1e6:.0f} MB ({size / n:.0f} bytes a sample); "
@@ -95,9 +101,11 @@ def main(argv=None) -> int:
           f"(kernel + floor), target <= 1.5x; result identical: {same}")
     print(f"  former reading, every member in full             : {t_full:6.2f} s (read alone)")
     ratio = t_fresh / (floor + t_start)
-    print(f"  fresh 'rins-cal navigate' command (best of 2)    : {t_fresh:6.2f} s (exit {r.returncode}); "
+    print(f"  fresh 'rins-cal navigate' command (best of 3)    : {t_fresh:6.2f} s (exit {r.returncode}); "
           f"Python start-up + imports {t_start:.2f} s; "
           f"{ratio:.2f}x (kernel + floor + start-up), target <= 1.5x")
+    print(f"  reference: the same imports and scipy.linalg's package (what numba's first compile imported "
+          f"before rins_cal.jit): {t_sl:.2f} s, {t_sl - t_start:+.2f} s")
     return 0 if same and r.returncode == 0 and ratio <= 1.5 and t_cmd / floor <= 1.5 else 1
 
 
