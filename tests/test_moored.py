@@ -465,6 +465,7 @@ def test_split_errors_stage_gives_the_composed_numbers():
     """gyro_errors_kernel and accel_errors_kernel (each triad's errors stage, run on two threads)
     give the numbers of errors_kernel followed by triad_kernel on each triad, bit for bit, with
     the thermal lag, white noise, processes and both quantisers, and carry the same states."""
+    from rins_cal import pcg
     from rins_cal.kinematics import accel_errors_kernel, errors_kernel, gyro_errors_kernel
     from rins_cal.processes import ProcessState, TriadProcess, triad_kernel
 
@@ -478,8 +479,10 @@ def test_split_errors_stage_gives_the_composed_numbers():
         proc = TriadProcess.of(sigma, 30.0, sigma * 1e-2, quantum, dt)
         st = ProcessState()
         st.remainder[:] = 0.3 * quantum
-        return [np.random.default_rng(7), proc.innovations(white), st.cov, st.xhat, quantum, dith, st.remainder,
-                st.dither, np.random.default_rng(8)]
+        # the streams as the simulator hands them to the kernels (rins_cal.pcg.stream): the
+        # kernels' own specialisations, compiled once for the simulator and cached
+        return [pcg.stream(np.random.default_rng(7)), proc.innovations(white), st.cov, st.xhat, quantum, dith,
+                st.remainder, st.dither, pcg.stream(np.random.default_rng(8))]
 
     for dith in (False, True):
         old_g, old_a = triad(1e-7, 1e-6, 5e-6, dith), triad(1e-5, 1e-5, 1e-5, False)
