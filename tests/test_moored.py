@@ -437,6 +437,7 @@ def test_errors_kernel_draws_in_sample_order_across_batches():
     """errors_kernel draws its white noise NOISE_BATCH samples at a time: the noise equals
     numpy's standard_normal((m, 3)) of each generator (the same stream sample by sample),
     for chunks that are not multiples of the batch, and the deterministic part is G w + b dt."""
+    from rins_cal import pcg
     from rins_cal.kinematics import NOISE_BATCH, errors_kernel
 
     m = 2 * NOISE_BATCH + 77
@@ -447,7 +448,8 @@ def test_errors_kernel_draws_in_sample_order_across_batches():
     bg, ba = 1e-7 * rng.standard_normal(3), 1e-4 * rng.standard_normal(3)
     z = np.zeros((3, 3))
     dth, dv = np.empty((m, 3)), np.empty((m, 3))
-    rg, ra = np.random.default_rng(11), np.random.default_rng(12)
+    # the streams as the simulator hands them to its kernels (rins_cal.pcg.stream: numpy's numbers)
+    rg, ra = pcg.stream(np.random.default_rng(11)), pcg.stream(np.random.default_rng(12))
     for k0, k1 in ((0, 300), (300, 300 + NOISE_BATCH + 1), (300 + NOISE_BATCH + 1, m)):
         errors_kernel(k1 - k0, 0.01, integ[k0:k1], gm, bg, z, z, np.zeros(3), 0.0, 0.0, am, ba, rg, 2e-8, ra, 3e-6,
                       dth[k0:k1], dv[k0:k1])
@@ -457,7 +459,7 @@ def test_errors_kernel_draws_in_sample_order_across_batches():
     assert np.allclose(dv - na, integ[:, 1] @ am.T + ba * 0.01, rtol=0, atol=1e-15)
     # the noise alone: bit for bit
     errors_kernel(m, 0.01, np.zeros((m, 4, 3)), z, np.zeros(3), z, z, np.zeros(3), 0.0, 0.0, z, np.zeros(3),
-                  np.random.default_rng(11), 2e-8, np.random.default_rng(12), 3e-6, dth, dv)
+                  pcg.stream(np.random.default_rng(11)), 2e-8, pcg.stream(np.random.default_rng(12)), 3e-6, dth, dv)
     assert np.array_equal(dth, ng) and np.array_equal(dv, na)
 
 

@@ -441,6 +441,7 @@ def test_triad_kernel_with_given_gains_is_the_triad_kernel(quantum, dithered):
     """The lanes run the innovations recursion themselves and hand its gains to
     triad_kernel_gains: with the gains of innovation_step the same numbers as triad_kernel,
     the carried state (covariance included) the same after."""
+    from rins_cal import pcg
     from rins_cal.processes import ProcessState, innovation_step, triad_kernel, triad_kernel_gains
 
     h = 0.01
@@ -456,8 +457,10 @@ def test_triad_kernel_with_given_gains_is_the_triad_kernel(quantum, dithered):
 
     a, b = x.copy(), x.copy()
     sa, sb = state(), state()
-    ra = (np.random.default_rng(11), np.random.default_rng(12))
-    rb = (np.random.default_rng(11), np.random.default_rng(12))
+    # the streams as the simulator hands them to its kernels (rins_cal.pcg.stream: numpy's numbers;
+    # tests/test_pcg.py checks the kernels' Generator path on its own)
+    ra = (pcg.stream(np.random.default_rng(11)), pcg.stream(np.random.default_rng(12)))
+    rb = (pcg.stream(np.random.default_rng(11)), pcg.stream(np.random.default_rng(12)))
     triad_kernel(a, ra[0], coef, sa.cov, sa.xhat, quantum, dithered, sa.remainder, sa.dither, ra[1])
     gains = np.empty((len(x), 3))
     p = (0.0, 0.0, 0.0)
@@ -469,3 +472,4 @@ def test_triad_kernel_with_given_gains_is_the_triad_kernel(quantum, dithered):
     assert np.array_equal(a, b)
     for k in ("cov", "xhat", "remainder", "dither"):
         assert np.array_equal(getattr(sa, k), getattr(sb, k)), k
+    assert all(np.array_equal(u, v) for u, v in zip(ra, rb))          # the streams left at the same place
