@@ -251,24 +251,18 @@ def main(argv=None):
     floors = {}
 
     @numba.njit(nogil=True)
-    def _draws(rng, k, out):
-        # numba calling the Generator, a number at a time (the simulator's draws before rins_cal.pcg)
-        for i in range(out.shape[0]):
-            acc = 0.0
-            for _ in range(k):
-                acc += rng.standard_normal()
-            out[i] = acc
-
-    @numba.njit(nogil=True)
-    def _draws_pcg(st, k, u, out):
-        # the simulator's draws: rins_cal.pcg, blocks of 256 samples, k normals and u uniforms a sample
+    def _draws(src, k, u, out):
+        # k normals and u uniforms a sample, in blocks of 256 samples (as the simulator's kernels
+        # draw), summed; ``src`` a stream's state (rins_cal.pcg, the simulator's draws) or the
+        # Generator itself (numba calling it a number at a time, the draws before rins_cal.pcg):
+        # the same code but for the draw
         z = np.empty(256 * k)
         v = np.empty(256 * max(u, 1))
         for i0 in range(0, out.shape[0], 256):
             nb = min(256, out.shape[0] - i0)
-            pcg.fill(st, True, z, k * nb)
+            pcg.fill(src, True, z, k * nb)
             if u:
-                pcg.fill(st, False, v, u * nb)
+                pcg.fill(src, False, v, u * nb)
             for i in range(nb):
                 acc = 0.0
                 for c in range(k):
@@ -276,24 +270,24 @@ def main(argv=None):
                 out[i0 + i] = acc + (v[i] if u else 0.0)
 
     sink = np.empty(n)
-    fresh = lambda: pcg.stream(run_rng(preset.seed, 0, NOISE_STREAM))  # noqa: E731
-    _draws(run_rng(preset.seed, 0, NOISE_STREAM), 1, sink[:10])
-    _draws_pcg(fresh(), 8, 1, sink[:10])
-    _draws_pcg(fresh(), 6, 0, sink[:10])
-    _t = best_of(lambda: _draws_pcg(fresh(), 8, 1, sink), args.repeat)
+    gen = lambda: run_rng(preset.seed, 0, NOISE_STREAM)  # noqa: E731
+    for src in (pcg.stream(gen()), gen()):
+        _draws(src, 8, 1, sink[:10])
+        _draws(src, 6, 0, sink[:10])
+        _draws(src, 18, 0, sink[:10])
+    _t = best_of(lambda: _draws(pcg.stream(gen()), 8, 1, sink), args.repeat)
     floors["a"] = _t.wall
     print(f"| floor: case (a)'s draws alone (8 normals and 1 uniform a sample, rins_cal.pcg as the simulator), one "
           f"thread | {n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
-    _t = best_of(lambda: _draws_pcg(fresh(), 6, 0, sink), args.repeat)
-    floors[6] = _t.wall
-    print(f"| floor: the simulator's normal draws alone (rins_cal.pcg), 6 a sample, one thread | "
-          f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
     for k in (6, 18):
-        _t = best_of(lambda: _draws(run_rng(preset.seed, 0, NOISE_STREAM), k, sink), args.repeat)
-        wall_k, cpu_k = _t.wall, _t.cpu
-        floors[f"gen{k}"] = wall_k
-        print(f"| reference: numba calling the Generator (the former draws), {k} normals a sample, one thread | "
-              f"{n / wall_k / 1e6:.2f} M | {n / cpu_k / 1e6:.2f} M | {wall_k:.3f} s |")
+        _t = best_of(lambda: _draws(pcg.stream(gen()), k, 0, sink), args.repeat)
+        floors[k] = _t.wall
+        print(f"| floor: the simulator's normal draws alone (rins_cal.pcg), {k} a sample, one thread | "
+              f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
+        _t = best_of(lambda: _draws(gen(), k, 0, sink), args.repeat)
+        floors[f"gen{k}"] = _t.wall
+        print(f"| reference: the same calling the Generator (the draws before rins_cal.pcg), {k} a sample, one thread | "
+              f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
 
     _t = best_of(noise_only, args.repeat)
     wall_ref, cpu_ref = _t.wall, _t.cpu
@@ -357,9 +351,10 @@ def main(argv=None):
         print(f"{label}: {w_np / w:.1f}x faster than the numpy dense kinematics; target 5 M samples/s: "
               f"{'met' if n / w >= 5e6 else 'NOT met'} ({n / w / 1e6:.2f} M)")
     print(f"floors, one thread: 6 normal draws a sample {n / floors[6] / 1e6:.2f} M samples/s inlined (rins_cal.pcg), "
-          f"{n / floors['gen6'] / 1e6:.2f} M calling the Generator ({floors['gen6'] / floors[6]:.2f}x the time); "
-          f"18 normals (the former every-new-error path's) calling the Generator {n / floors['gen18'] / 1e6:.2f} M; "
-          f"case (a) against that 18-draw floor: {floors['gen18'] / rows[real_cases[0][0]][0]:.2f}x")
+          f"{n / floors['gen6'] / 1e6:.2f} M calling the Generator ({floors['gen6'] / floors[6]:.2f}x the time); 18: "
+          f"{n / floors[18] / 1e6:.2f} M and {n / floors['gen18'] / 1e6:.2f} M ({floors['gen18'] / floors[18]:.2f}x); "
+          f"case (a) against the 18-normal floor calling the Generator (the former every-new-error path's draws): "
+          f"{floors['gen18'] / rows[real_cases[0][0]][0]:.2f}x")
     print(f"load average during the run: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
 
 if __name__ == "__main__":
