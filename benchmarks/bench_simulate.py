@@ -252,14 +252,14 @@ def main(argv=None):
 
     @numba.njit(nogil=True)
     def _draws(src, k, u, out):
-        # k normals and u uniforms a sample, in blocks of 256 samples (as the simulator's kernels
+        # k normals and u uniforms a sample, in blocks of pcg.DRAW_BLOCK samples (as the simulator's kernels
         # draw), summed; ``src`` a stream's state (rins_cal.pcg, the simulator's draws) or the
         # Generator itself (numba calling it a number at a time, the draws before rins_cal.pcg):
         # the same code but for the draw
-        z = np.empty(256 * k)
-        v = np.empty(256 * max(u, 1))
-        for i0 in range(0, out.shape[0], 256):
-            nb = min(256, out.shape[0] - i0)
+        z = np.empty(pcg.DRAW_BLOCK * k)
+        v = np.empty(pcg.DRAW_BLOCK * max(u, 1))
+        for i0 in range(0, out.shape[0], pcg.DRAW_BLOCK):
+            nb = min(pcg.DRAW_BLOCK, out.shape[0] - i0)
             pcg.fill(src, True, z, k * nb)
             if u:
                 pcg.fill(src, False, v, u * nb)

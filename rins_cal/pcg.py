@@ -38,7 +38,11 @@ try:                        # numba's numpy-compatible ziggurat tables (numpy's 
 except ImportError:         # pragma: no cover - another numba layout: kernels then draw from the Generators
     INLINED = False
 
-__all__ = ["INLINED", "stream", "store", "fill", "MULTIPLIER"]
+__all__ = ["INLINED", "stream", "store", "fill", "MULTIPLIER", "DRAW_BLOCK"]
+
+#: samples whose draws a kernel takes in one go before their arithmetic (a draw in a loop with
+#: many live numbers spills them all: the draws in bulk, then the loop without calls)
+DRAW_BLOCK = 256
 
 #: PCG64's 128-bit LCG multiplier (PCG_DEFAULT_MULTIPLIER_128)
 MULTIPLIER = (2549297995355413924 << 64) + 4865540595714422341
@@ -105,6 +109,14 @@ def _output(hi, lo):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _uniform(sh, sl, ih, il):
+    """One double on [0, 1) (numpy's ``next_double``: the top 53 bits of the next output)
+    from the state (sh, sl) of increment (ih, il): returns (u, sh, sl)."""
+    sh, sl = _step(sh, sl, ih, il)
+    return (_output(sh, sl) >> _U11) * _TO_DOUBLE, sh, sl
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _normal(sh, sl, ih, il):
     """One standard normal of numpy's ziggurat (``random_standard_normal``) from the state
     (sh, sl) of increment (ih, il): returns (normal, sh, sl)."""
@@ -121,10 +133,8 @@ def _normal(sh, sl, ih, il):
             return x, sh, sl
         if idx == 0:
             while True:                    # the tail beyond r
-                sh, sl = _step(sh, sl, ih, il)
-                u1 = (_output(sh, sl) >> _U11) * _TO_DOUBLE
-                sh, sl = _step(sh, sl, ih, il)
-                u2 = (_output(sh, sl) >> _U11) * _TO_DOUBLE
+                u1, sh, sl = _uniform(sh, sl, ih, il)
+                u2, sh, sl = _uniform(sh, sl, ih, il)
                 xx = -ziggurat_nor_inv_r * np.log1p(-u1)
                 yy = -np.log1p(-u2)
                 if yy + yy > xx * xx:
@@ -132,8 +142,7 @@ def _normal(sh, sl, ih, il):
                         return -(ziggurat_nor_r + xx), sh, sl
                     return ziggurat_nor_r + xx, sh, sl
         else:
-            sh, sl = _step(sh, sl, ih, il)
-            u = (_output(sh, sl) >> _U11) * _TO_DOUBLE
+            u, sh, sl = _uniform(sh, sl, ih, il)
             if (fi_double[idx - 1] - fi_double[idx]) * u + fi_double[idx] < np.exp(-0.5 * x * x):
                 return x, sh, sl
 
@@ -156,8 +165,8 @@ def _fill(src, normal, out, n):
                     out[i] = x
             else:
                 for i in range(n):
-                    sh, sl = _step(sh, sl, ih, il)
-                    out[i] = (_output(sh, sl) >> _U11) * _TO_DOUBLE
+                    u, sh, sl = _uniform(sh, sl, ih, il)
+                    out[i] = u
             src[0] = sh
             src[1] = sl
         return impl

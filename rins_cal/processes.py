@@ -75,10 +75,10 @@ import numpy as np
 
 __all__ = ["gauss_markov_coefficients", "rrw_coefficients", "ProcessState", "TriadProcess",
            "quantise", "quantise_dithered", "triad_kernel", "triad_kernel_gains", "innovation_step", "finish_axis",
-           "draw_block", "DRAW_BLOCK", "QUANTISERS"]
+           "DRAW_BLOCK", "QUANTISERS"]
 
 from .jit import numba  # noqa: E402
-from .pcg import fill  # noqa: E402
+from .pcg import DRAW_BLOCK, fill  # noqa: E402,F401  (DRAW_BLOCK re-exported)
 from .sources import QUANTISERS  # noqa: E402,F401  (declared with the sources: no numba to read a scenario)
 
 
@@ -287,19 +287,6 @@ def finish_axis(x, z, u, act, ss, k0, k1, w, ph, h0, h1, xh0, xh1, q, iq, dith, 
     return x, xh0, xh1, rem, last
 
 
-#: samples whose draws are taken in one go before their arithmetic (a generator call in a loop
-#: with many live numbers spills them all: the draws in bulk, then the loop without calls)
-DRAW_BLOCK = 256
-
-
-@numba.njit(cache=True, nogil=True)
-def draw_block(rng, normal, out, n):
-    """``n`` numbers of ``rng`` into ``out`` in stream order: standard normals or uniforms.
-    ``rng``: a Generator, or its state array (:func:`rins_cal.pcg.stream`: the same numbers,
-    the draws inlined)."""
-    fill(rng, normal, out, n)
-
-
 @numba.njit(cache=True, nogil=True, inline="always")
 def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, dith, pre, gains):
     """:func:`triad_kernel`'s loop; inlined with constant flags, one specialised loop per
@@ -320,9 +307,9 @@ def _triad_loop(x, rng, coef, cov, xhat, q, rem, last, rngd, act, draw, quant, d
     for jb in range(0, m, DRAW_BLOCK):
         mb = min(DRAW_BLOCK, m - jb)
         if draw:
-            draw_block(rng, True, zb, 3 * mb)
+            fill(rng, True, zb, 3 * mb)
         if dith:
-            draw_block(rngd, False, ub, 3 * mb)
+            fill(rngd, False, ub, 3 * mb)
         for jj in range(mb):
             j = jb + jj
             if act:

@@ -47,7 +47,7 @@ from .scenario import Scenario
 from .config import provenance
 from .scheme import Timeline
 from .sensors import SensorErrors, run_rng
-from .processes import (DRAW_BLOCK, ProcessState, TriadProcess, draw_block, innovation_step, triad_kernel,
+from .processes import (DRAW_BLOCK, ProcessState, TriadProcess, innovation_step, triad_kernel,
                         triad_kernel_gains)
 from .thermal_paper import PaperThermal
 from .config import InputError
@@ -335,7 +335,7 @@ def _gyro_lane(k0, m, dt, t0s, durs, rates, coef, gim, q_seg, q_nb, axes, gm, bg
         # call on the per-sample path (it would spill the carried numbers)
         iz = 3 * (j % DRAW_BLOCK)
         if sg > 0.0 and iz == 0:
-            draw_block(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
+            pcg.fill(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
         seg_before = seg
         ta = k * dt
         tb = (k + 1) * dt
@@ -503,7 +503,7 @@ def _accel_lane(k0, m, dt, t0s, durs, rates, coef, gim, am, ba, rng, sa, tt, lin
         k = k0 + j
         iz = 3 * (j % DRAW_BLOCK)
         if sa > 0.0 and iz == 0:
-            draw_block(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
+            pcg.fill(rng, True, zb, 3 * min(DRAW_BLOCK, m - j))
         seg_before = seg
         ta = k * dt
         tb = (k + 1) * dt

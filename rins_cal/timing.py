@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .jit import numba
-from .pcg import fill
+from .pcg import DRAW_BLOCK, fill
 
 __all__ = ["Timing", "TimingState"]
 
@@ -100,19 +100,15 @@ class TimingState:
                 self.next_drop += self._gap()
 
 
-#: uniforms :func:`_stamps` draws at a time
-_STAMP_BLOCK = 256
-
-
 @numba.njit(cache=True, nogil=True)
 def _stamps(k0, dt, jitter, rng, out):
     """``(k0 + j + 1) dt`` plus ``jitter (u - 0.5)``, u of ``rng.random()`` (numpy's numbers,
     one a sample; none drawn without jitter). ``rng``: a Generator or its state array
-    (:func:`rins_cal.pcg.stream`), drawn :data:`_STAMP_BLOCK` at a time."""
-    u = np.zeros(_STAMP_BLOCK)
+    (:func:`rins_cal.pcg.stream`), drawn :data:`rins_cal.pcg.DRAW_BLOCK` at a time."""
+    u = np.zeros(DRAW_BLOCK)
     m = out.shape[0]
-    for j0 in range(0, m, _STAMP_BLOCK):
-        nb = min(_STAMP_BLOCK, m - j0)
+    for j0 in range(0, m, DRAW_BLOCK):
+        nb = min(DRAW_BLOCK, m - j0)
         if jitter > 0.0:
             fill(rng, False, u, nb)
         for jj in range(nb):

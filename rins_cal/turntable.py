@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .jit import numba
-from .pcg import fill
+from .pcg import DRAW_BLOCK, fill
 from .kinematics import _wobble_from_channels
 from .motion import BaseState
 from .rotation import AXES, axis_rotation
@@ -234,8 +234,6 @@ def apply_gimbal_geometry(timeline, turntable: Turntable):
     return timeline
 
 
-#: readings a block of the encoder's noise draws covers
-_ENCODER_BLOCK = 256
 #: the relative margin of the encoder's rounding by multiplication: v (1 / resolution) and
 #: v / resolution differ by a few units in the last place (1e-15 = 4.5 2^-52 of the value), so
 #: farther than this from a rounding boundary both round to the same count
@@ -277,7 +275,7 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
     # the noise drawn a block at a time, in the order the samples take it (outer, inner for
     # each sample: the same numbers as a draw per reading; a generator call in the loop
     # costs more than the draw)
-    nblk = _ENCODER_BLOCK
+    nblk = DRAW_BLOCK               # readings a block of the noise draws covers
     z = np.zeros(2 * nblk)
     inv_res = 1.0 / resolution if resolution > 0.0 else 0.0
     for j in range(out.shape[0]):
