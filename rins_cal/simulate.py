@@ -56,6 +56,7 @@ from .moored import MooredMotion
 from .motion import BaseMotion, StaticBase
 from .timing import Timing, TimingState, _stamps
 from .turntable import Turntable, TurntableBase, encoder_kernel
+from .buffers import POOL
 from .imudata import ImuData  # noqa: F401  (defined apart: reading a dataset needs no simulator)
 
 __all__ = ["ImuData", "simulate", "default_threads", "NOISE_STREAM", "STREAMS"]
@@ -1053,23 +1054,26 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         # ---- the quadrature path: ideal increments (their second thread starting the next chunk's
         # while this one's errors are applied) and errors on the main thread, a step ahead of the
         # side work (noise, processes, quantisers, encoder, time stamps, lost rows)
-        dth = np.empty((n, 3))
-        dvo = np.empty((n, 3))
-        q = np.empty((n, 4))
-        lab = np.empty(n, dtype=np.int8)
-        turn = np.empty(n, dtype=np.int16)
+        # the outputs in memory a dropped result held before (rins_cal.buffers: a Monte Carlo
+        # loop pays the kernel's zeroing of fresh pages once)
+        dth = POOL.empty((n, 3))
+        dvo = POOL.empty((n, 3))
+        q = POOL.empty((n, 4))
+        lab = POOL.empty(n, dtype=np.int8)
+        turn = POOL.empty(n, dtype=np.int16)
         chunk = min(chunk, 1 << 16)
         # two buffers: the next chunk's ideal increments start on the kinematics' second thread
         # while this chunk's errors are applied here (QuadraturePath.start: the same data)
-        integs = (np.empty((chunk, 4, 3)), np.empty((chunk, 4, 3)))
+        integs = (POOL.empty((chunk, 4, 3)), POOL.empty((chunk, 4, 3)))
         started = None
         qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
                                chunk, n_threads)
         if turntable is not None and turntable.encoder:
-            encoder = np.empty((n, 2))
+            encoder = POOL.empty((n, 2))
         if tstate is not None:
-            t_stamp = np.empty(n)
-            keep = np.ones(n, dtype=bool)
+            t_stamp = POOL.empty(n)
+            keep = POOL.empty(n, dtype=bool)
+            keep[:] = True
         # the side work draws from its own streams, each in order by one thread, so running it on a
         # second thread beside the main kernel cannot change a number: threads=1 gives the same data
         finish = any(tr.finishes for tr in triads)
@@ -1151,13 +1155,14 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         lost = n_out < n
         # each lane writes a step's samples k0 .. k0+m-1 from row o0 = k0 - (losses before k0) and
         # closes the step's gaps; the rows beyond are the next steps' (one lane writes each array)
-        dth = np.empty((n, 3))
-        dvo = np.empty((n, 3))
-        q = np.empty((n, 4))
-        lab = np.empty(n, dtype=np.int8)
-        turn = np.empty(n, dtype=np.int16)
-        encoder = np.empty((n, 2)) if turntable is not None and turntable.encoder else None
-        t_stamp = np.empty(n) if tstate is not None else None
+        # (the outputs in memory a dropped result held before, rins_cal.buffers)
+        dth = POOL.empty((n, 3))
+        dvo = POOL.empty((n, 3))
+        q = POOL.empty((n, 4))
+        lab = POOL.empty(n, dtype=np.int8)
+        turn = POOL.empty(n, dtype=np.int16)
+        encoder = POOL.empty((n, 2)) if turntable is not None and turntable.encoder else None
+        t_stamp = POOL.empty(n) if tstate is not None else None
         step = min(chunk, LANE_STEP)
         if paper is not None and not (any(tr.finishes for tr in triads) or encoder is not None or tstate is not None):
             step = chunk        # its cumulative sums as before (the same numbers to the last bit)
