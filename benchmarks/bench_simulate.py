@@ -41,6 +41,12 @@ processes and quantiser) and the encoder channel, each step taken by whichever t
 free; case (a) is also timed on one thread (``threads=1``, the chains' steps one after the
 other) in the same run. The data do not depend on it.
 
+Memory: each timing is the best of ``--repeat`` runs that drop their results, so the runs
+after the first write into the memory the one before held (rins_cal.buffers, what a Monte
+Carlo loop does); case (a) and the moored ship with the preset's errors are also timed with
+the pool off (fresh pages every run, which the kernel zeroes at the first touch: a process's
+first run) in the same run.
+
 ``--against REV`` times the simulator of a git revision and compares the outputs of the plain
 case and of case (a) over the first 2 h, saying whether they are bit-identical.
 """
@@ -55,6 +61,7 @@ import numpy as np
 from _timing import best_of
 
 from rins_cal import units
+from rins_cal.buffers import POOL
 from rins_cal.scenario import load_scenario
 from rins_cal.sensors import run_rng
 from rins_cal.simulate import NOISE_STREAM, simulate
@@ -195,6 +202,32 @@ def main(argv=None):
             rng.standard_normal((m, 3))
             rng.standard_normal((m, 3))
 
+    def fresh_memory(name, run):
+        # the runs after the first reuse the memory of the results they dropped (rins_cal.buffers); a
+        # process's first run, or one that keeps every result, has fresh pages, which the kernel zeroes
+        was = POOL.enabled
+        POOL.enabled = False
+        try:
+            _t = best_of(run, args.repeat)
+        finally:
+            POOL.enabled = was
+        rows[name + " fresh memory"] = (_t.wall, _t.cpu)
+        print(f"| reference: {name} with fresh memory every run (the output pool off: a process's first run) | "
+              f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
+        d = run()
+        nbytes = sum(a.nbytes for a in (d.dtheta, d.dv, d.q_ns, d.label, d.turn, d.t_stamp, d.encoder)
+                     if a is not None)
+        del d
+
+        def touch():                    # the same bytes, fresh: the kernel's zeroing at the first touch
+            a = np.empty(nbytes, np.uint8)
+            a[::4096] = 1
+
+        _t = best_of(touch, args.repeat)
+        rows[name + " zeroing"] = (_t.wall, _t.cpu)
+        print(f"| floor: {name}'s output pages zeroed, {nbytes / 1e6:.0f} MB fresh (np.empty, a byte a page written) | "
+              f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
+
     e_real, kw_a = case_a(preset, cases[1][1])
     e_dith = e_real.__class__(**{**e_real.__dict__, "gyro_quantiser": "dithered"})
     encoder = dict(encoder=True, encoder_resolution=0.36 * units.ARCSEC, encoder_noise=0.2 * units.ARCSEC)
@@ -220,6 +253,7 @@ def main(argv=None):
             rows["(a) one thread"] = (_t.wall, _t.cpu)
             print(f"| reference: (a) on one thread (threads=1: the two lanes one after the other) | "
                   f"{n / _t.wall / 1e6:.2f} M | {n / _t.cpu / 1e6:.2f} M | {_t.wall:.3f} s |")
+            fresh_memory("(a)", lambda: simulate(preset, e_case, **kw))
 
     # ---- the moving base
     from rins_cal.moored import load_motion
@@ -234,6 +268,8 @@ def main(argv=None):
         wall, cpu = _t.wall, _t.cpu
         rows[label] = (wall, cpu)
         print(f"| simulate, {label} | {n / wall / 1e6:.2f} M | {n / cpu / 1e6:.2f} M | {wall:.3f} s |")
+        if errors is cases[1][1]:
+            fresh_memory("(m)", lambda: simulate_moving(preset, motion, errors, duration=duration))
     n_ref = n // 10
     tl = preset.scheme.timeline(duration)
     m_ref = motion.with_mean(preset.mat_nb)
@@ -345,6 +381,11 @@ def main(argv=None):
           f"the one thread's), {wa / floors['a']:.2f}x the time of its draws alone on one thread; the target 5 M "
           f"samples/s is {n / 5e6:.3f} s for these {n} samples: {'met' if n / wa >= 5e6 else 'NOT met'} "
           f"({wa:.3f} s, {n / wa / 1e6:.2f} M samples/s wall, {n / ca / 1e6:.2f} M CPU)")
+    for name in ("(a)", "(m)"):
+        wf, wz = rows[name + " fresh memory"][0], rows[name + " zeroing"][0]
+        print(f"{name} with fresh memory every run (a process's first run): {n / wf / 1e6:.2f} M samples/s "
+              f"({wf:.3f} s), of which its pages' zeroing alone {wz:.3f} s: {n / (wf - wz) / 1e6:.2f} M samples/s "
+              f"without that floor")
     w_np = rows["numpy moving"][0]
     for label, _ in moving_cases:
         w = rows[label][0]
