@@ -2,10 +2,11 @@
 
 A Monte Carlo loop simulates, uses and drops one realisation after another, each some 100
 bytes a sample (2 h at 100 Hz: 77 MB). Fresh memory costs the kernel's zeroing of every
-page at its first touch, about 3.7 GB/s on the project's machine: a quarter of the
-one-thread time of a realistic simulation, and when the simulator's two threads fault pages
-at once they queue for it (the page faults of one process are serialised). :class:`BufferPool`
-hands out arrays whose memory a dropped result held before, so a loop pays the zeroing once.
+page at its first touch (about 3.7 GB/s on the project's machine), and two threads of one
+process that fault pages at the same time slow each other down (measured: 64 MB each, 22 ms
+alone, 35-90 ms each at once). :class:`BufferPool` hands out arrays whose memory a dropped
+result held before, so a loop pays the zeroing once: the realistic simulation of
+``benchmarks/bench_simulate.py`` (case (a)) runs 1.10-1.18 times as fast (``docs/instrument.md``).
 
 **Reuse only of memory nobody references.** The pool keeps each block (a ``uint8`` array)
 it handed out; every array made from a block (the views :meth:`BufferPool.empty` returns,
