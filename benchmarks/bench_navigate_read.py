@@ -15,7 +15,9 @@ Simulates the dataset (not timed) and writes it, then measures in one run:
   target: within 1.5x of kernel + floor;
 * the former reading, for comparison: ``read_dataset`` of every member in full;
 * the fresh command ``rins-cal navigate DATASET`` and the bare start-up of a Python that
-  imports the command's module; beside it, the same start-up importing scipy.linalg's package
+  imports the command's module; the fresh command twice: on a file read before (its meta
+  document remembered as passed by the schema, ``rins_cal.dataset``: no jsonschema) and as
+  the file's first read (a cache without that memo); beside it, the same start-up importing scipy.linalg's package
   too, which numba's first compile imported before :mod:`rins_cal.jit` (its BLAS check).
 
 The temporary folder is removed at the end.
@@ -23,6 +25,8 @@ The temporary folder is removed at the end.
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -76,12 +80,24 @@ def main(argv=None) -> int:
         full = read_dataset(p)
         t_full = time.perf_counter() - t
         del full
-        fresh, start, start_sl = [], [], []
-        for _ in range(3):                 # best of 3, alternating
+        fresh, start, start_sl, first = [], [], [], []
+        for i in range(3):                 # best of 3, alternating
             t = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "rins_cal.cli", "navigate", str(p)], capture_output=True,
                                text=True)
             fresh.append(time.perf_counter() - t)
+            # the first read of the file: its meta not yet passed by the schema (a cache without the
+            # memo of rins_cal.dataset; the IGRF values kept, as a user's cache has them)
+            cold = tmp / f"cache-{i}" / "rins-cal"
+            cold.mkdir(parents=True)
+            igrf = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rins-cal" / "igrf.json"
+            if igrf.exists():
+                shutil.copy(igrf, cold / "igrf.json")
+            env = dict(os.environ, XDG_CACHE_HOME=str(cold.parent))
+            t = time.perf_counter()
+            r1 = subprocess.run([sys.executable, "-m", "rins_cal.cli", "navigate", str(p)], capture_output=True,
+                                text=True, env=env)
+            first.append(time.perf_counter() - t)
             t = time.perf_counter()
             subprocess.run([sys.executable, "-c", "import rins_cal.cli.navigate, rins_cal.navigate"], check=True)
             start.append(time.perf_counter() - t)
@@ -90,7 +106,7 @@ def main(argv=None) -> int:
             subprocess.run([sys.executable, "-c", "import rins_cal.cli.navigate, rins_cal.navigate, scipy.linalg"],
                            check=True)
             start_sl.append(time.perf_counter() - t)
-        t_fresh, t_start, t_sl = min(fresh), min(start), min(start_sl)
+        t_fresh, t_start, t_sl, t_first = min(fresh), min(start), min(start_sl), min(first)
         size = p.stat().st_size
     floor = t_kernel + t_floor
     print(f"dataset: {a.hours:g} h at 100 Hz, {n} samples, {size / 1e6:.0f} MB ({size / n:.0f} bytes a sample); "
@@ -104,9 +120,14 @@ def main(argv=None) -> int:
     print(f"  fresh 'rins-cal navigate' command (best of 3)    : {t_fresh:6.2f} s (exit {r.returncode}); "
           f"Python start-up + imports {t_start:.2f} s; "
           f"{ratio:.2f}x (kernel + floor + start-up), target <= 1.5x")
+    ratio1 = t_first / (floor + t_start)
+    print(f"  the same, the file's first read (best of 3)      : {t_first:6.2f} s (exit {r1.returncode}); "
+          f"{ratio1:.2f}x (kernel + floor + start-up), target <= 1.5x; the meta checked by jsonschema "
+          f"({t_first - t_fresh:+.2f} s), not yet remembered as passed (rins_cal.dataset)")
     print(f"  reference: the same imports and scipy.linalg's package (what numba's first compile imported "
           f"before rins_cal.jit): {t_sl:.2f} s, {t_sl - t_start:+.2f} s")
-    return 0 if same and r.returncode == 0 and ratio <= 1.5 and t_cmd / floor <= 1.5 else 1
+    ok = same and r.returncode == 0 and r1.returncode == 0 and max(ratio, ratio1) <= 1.5 and t_cmd / floor <= 1.5
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -7,6 +7,11 @@ optional, type, unit, frame) is one JSON Schema file shipped in the package,
 ``rins_cal/schemas/dataset.schema.json``; the meta document is checked against it on
 reading, and ``docs/file-formats.md`` is rendered from it (``python -m rins_cal.dataset
 docs/file-formats.md``). Version 1 files (``q_ns``, ``label``, ``turn`` required) still read.
+A meta document the schema passed is remembered by content (SHA-256 of the schema file and
+of the document checked, in ``$XDG_CACHE_HOME/rins-cal/passed-meta.txt``, the last 512): a
+later read of the same document skips jsonschema, whose import is some 0.2 s of a fresh
+command; a document that fails is never remembered, and the checks jsonschema does not make
+(every row of the long arrays, NaN and infinity, the segment table's times) run every time.
 
 Why npz and not HDF5: the stored (uncompressed) members of a zip are contiguous byte
 ranges of the file, so a member can be **memory-mapped** in place (``mmap=True``): a
@@ -80,6 +85,62 @@ def _validator():
     return jsonschema.Draft202012Validator(load_schema())
 
 
+# ----------------------------------------------------------------------------- validated before
+
+#: meta documents the schema has passed, by content: a fresh command that reads a file read
+#: before need not import jsonschema (some 0.2 s of a command's start-up)
+_PASSED_NAME = "passed-meta.txt"
+#: entries kept (the most recent): one line of 64 hex digits each
+_PASSED_KEEP = 512
+
+
+def _passed_path() -> Path:
+    import os
+
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "rins-cal" / _PASSED_NAME
+
+
+@functools.lru_cache(maxsize=1)
+def _schema_digest() -> bytes:
+    text = resources.files("rins_cal").joinpath("schemas/dataset.schema.json").read_bytes()
+    return hashlib.sha256(text).digest()
+
+
+def _passed_key(sampled: dict) -> str | None:
+    """SHA-256 of the schema file and the document jsonschema checks (canonical JSON): the
+    same key means the same check with the same answer. None where the document has no
+    canonical JSON (a value json cannot write: the schema check then runs)."""
+    try:
+        text = json.dumps(sampled, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError):
+        return None
+    return hashlib.sha256(_schema_digest() + text.encode()).hexdigest()
+
+
+def _passed_before(key: str) -> bool:
+    try:
+        return key in _passed_path().read_text().split()
+    except (OSError, ValueError):
+        return False
+
+
+def _note_passed(key: str) -> None:
+    """Remember a document the schema passed; a cache that cannot be written is skipped."""
+    from .outputs import atomic_write_text
+
+    path = _passed_path()
+    try:
+        try:
+            keys = [k for k in path.read_text().split() if len(k) == 64 and k != key]
+        except (OSError, ValueError):
+            keys = []
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, "\n".join(keys[-(_PASSED_KEEP - 1):] + [key]) + "\n")
+    except OSError:
+        pass
+
+
 def _schema_node(path) -> dict:
     node = load_schema()
     for p in path:
@@ -96,8 +157,15 @@ def validate_meta(meta, source=None) -> None:
     if not isinstance(meta, dict):
         raise DatasetError(f"the meta member is not a JSON object (got {type(meta).__name__})", source=source,
                            key="meta", fix=f"write meta as np.array(json.dumps({{...}})); see {_DOC}")
-    errors = sorted(_validator().iter_errors(_sampled(meta)),
-                    key=lambda e: (len(e.absolute_path), list(map(str, e.path))))
+    sampled = _sampled(meta)
+    key = _passed_key(sampled)
+    if key is not None and _passed_before(key):
+        errors = []             # this very document passed this very schema before (_passed_key)
+    else:
+        errors = sorted(_validator().iter_errors(sampled),
+                        key=lambda e: (len(e.absolute_path), list(map(str, e.path))))
+        if not errors and key is not None:
+            _note_passed(key)
     if not errors:
         errors = _array_errors(meta)
     if errors:

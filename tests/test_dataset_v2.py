@@ -207,3 +207,46 @@ def test_checks_run_ahead_on_a_thread_block_by_block(tmp_path, monkeypatch):
         for o, _ in iter_chunks(read_dataset(bad, mmap=True), chunk=777):
             seen.append(o)
     assert seen == [0, 777, 1554]                    # the chunk holding the NaN is never handed out
+
+
+def test_schema_check_remembered_by_content(tmp_path, monkeypatch):
+    """A meta document the schema passed is remembered by content (SHA-256 of the schema file
+    and the document checked), so a later read skips jsonschema; a document that failed is
+    never remembered, another schema is another key, and a cache that cannot be written is
+    skipped."""
+    import rins_cal.dataset as ds
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    good = _third_party(tmp_path / "good.npz", n=1000)
+    read_dataset(good)                                      # checked by jsonschema, remembered
+    keys = (tmp_path / "cache" / "rins-cal" / "passed-meta.txt").read_text().split()
+    assert len(keys) == 1 and len(keys[0]) == 64
+
+    def no_jsonschema():
+        raise AssertionError("jsonschema consulted for a document it passed before")
+
+    monkeypatch.setattr(ds, "_validator", no_jsonschema)
+    read_dataset(good)                                      # the same document: not checked again
+    bad = _third_party(tmp_path / "bad.npz", n=1000, meta_edit=lambda m: m.update(date="yesterday"))
+    with pytest.raises(AssertionError, match="consulted"):  # a new document: jsonschema runs
+        read_dataset(bad)
+    monkeypatch.undo()
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    for _ in range(2):                                      # a failure is never remembered
+        with pytest.raises(InputError, match="meta.date"):
+            read_dataset(bad)
+    assert (tmp_path / "cache" / "rins-cal" / "passed-meta.txt").read_text().split() == keys
+    # another schema file: another key, so the check runs again
+    monkeypatch.setattr(ds, "_schema_digest", lambda: b"another schema")
+    assert ds._passed_key(ds._sampled(json.loads(str(np.load(good)["meta"])))) not in keys
+    monkeypatch.undo()
+    # a cache that cannot be written: the check runs and the read succeeds
+    (tmp_path / "file").write_text("not a folder")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "file"))
+    assert read_dataset(good).n == 1000
+    # bounded: the most recent entries kept
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "many"))
+    for i in range(ds._PASSED_KEEP + 5):
+        ds._note_passed(f"{i:064x}")
+    kept = (tmp_path / "many" / "rins-cal" / "passed-meta.txt").read_text().split()
+    assert len(kept) == ds._PASSED_KEEP and kept[-1] == f"{ds._PASSED_KEEP + 4:064x}"
