@@ -192,12 +192,13 @@ def simulate_moving(scenario: Scenario, motion: MooredMotion, errors: SensorErro
     quadrature path of :mod:`rins_cal.kinematics`, truth in the local level at the IMU
     centre, transport rate included). This module's dense numpy kinematics
     (:func:`kinematics`, :func:`ideal_increments`) are its independent check."""
-    from .simulate import simulate
+    from .simulate import _scheme_timeline, simulate
 
     if errors is None:
         errors = scenario.errors.draw(scenario.seed, run)
-    if timeline is None:
-        timeline = scenario.scheme.timeline(scenario.duration if duration is None else float(duration))
+    if timeline is None:        # built once per scheme and duration (a Monte Carlo's runs share it)
+        timeline = _scheme_timeline(scenario.scheme, scenario.duration if duration is None else float(duration),
+                                    None)
     motion = motion.with_mean(scenario.mat_nb)
     d = simulate(scenario, errors, run=run, duration=duration, timeline=timeline, field_n=_field(scenario),
                  base=motion, progress=progress, threads=threads)
