@@ -17,15 +17,33 @@ as the import system would have.
 Nothing is done where scipy.linalg is imported already, where numba has compiled before, or
 where anything is not as expected (no scipy, other file names): numba then imports scipy.linalg
 itself, exactly as without this module.
+
+**Cached kernels loaded without the registries** (:func:`light_cache_loads`). numba's cache
+load begins with a full refresh of the target context (``Cache.load_overload``): it imports
+and installs every typing and lowering registry (``numba.cpython.*``, ``numba.np.*``,
+``numba.typed``, ...), 0.3-0.4 s of every fresh command, although loading a compiled library
+needs none of them, only the symbols the object code links against. Those come from the NRT
+(``rtsys.initialize``, the refresh's first step), numba's C helpers and C math functions (at
+the target context's creation) and the hash secret (``numba.cpython.hashing``, at its
+import); parallel kernels' (none here) from their own initialisation. The light load makes
+exactly those ready, then loads the cached library; a compile (a kernel not in the cache, or
+a new type signature) still refreshes everything first (numba's compiler does, whatever the
+cache did). Only for the numba versions of :data:`LIGHT_LOAD_VERSIONS` (the symbol sources
+checked against their sources) and the CPU target; ``RINS_CAL_NUMBA_LIGHT_LOAD=0`` turns it off.
 """
 from __future__ import annotations
 
 import importlib.abc
 import importlib.machinery
 import importlib.util
+import os
 import sys
 
-__all__ = ["numba", "preload_blas"]
+__all__ = ["numba", "preload_blas", "light_cache_loads", "LIGHT_LOAD_VERSIONS"]
+
+#: numba versions whose cache load :func:`light_cache_loads` makes lighter: the sources of the
+#: symbols their compiled code links against were read for these (``ll.add_symbol`` callers)
+LIGHT_LOAD_VERSIONS = ("0.68.",)
 
 #: the scipy extension modules numba imports at its first compile (BLAS) or at its first
 #: linear-algebra function (LAPACK)
@@ -94,6 +112,45 @@ class _BindOnImport(importlib.abc.MetaPathFinder):
         return spec
 
 
+def light_cache_loads() -> bool:
+    """Make numba load cached CPU kernels without refreshing its registries (module docstring).
+    Returns True if installed by this call."""
+    if os.environ.get("RINS_CAL_NUMBA_LIGHT_LOAD", "1").strip() == "0":
+        return False
+    if not numba.__version__.startswith(LIGHT_LOAD_VERSIONS):
+        return False
+    try:
+        from numba.core import caching
+        from numba.core.cpu import CPUContext
+        from numba.core.runtime import rtsys
+    except ImportError:
+        return False
+    full = caching.Cache.load_overload
+    if getattr(full, "light", False):
+        return False
+    ready = set()
+
+    def load_overload(self, sig, target_context):
+        if type(target_context) is not CPUContext:
+            return full(self, sig, target_context)
+        if id(target_context) not in ready:
+            try:
+                rtsys.initialize(target_context)          # the NRT's symbols (refresh's first step)
+                import numba.cpython.hashing  # noqa: F401  (the hash secret's symbols, at its import)
+            except Exception:
+                return full(self, sig, target_context)
+            ready.add(id(target_context))
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+
+    load_overload.light = True
+    load_overload.__doc__ = full.__doc__
+    caching.Cache.load_overload = load_overload
+    return True
+
+
 preload_blas()
 
 import numba  # noqa: E402  (after the preload, which must come before numba's first compile)
+
+light_cache_loads()

@@ -70,3 +70,41 @@ def test_navigate_imports_no_simulator():
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+_LIGHT = r"""
+import hashlib, sys
+import numpy as np
+from rins_cal.navigate import navigate
+from rins_cal.scenario import load_scenario
+from rins_cal.simulate import simulate
+d = simulate(load_scenario("jo2023"), duration=300.0)                 # cached kernels loaded
+res = navigate(d)
+h = hashlib.sha256(d.dtheta.tobytes() + d.dv.tobytes() + res.pos_err.tobytes()).hexdigest()[:16]
+print("loaded:", "numba.np.polynomial.polynomial_functions" in sys.modules, h, repr(res.trms))
+from rins_cal.jit import numba
+
+@numba.njit                                      # not cached: compiled here, after the light loads
+def total(a):
+    s = 0.0
+    for v in a.ravel():
+        s += v
+    return s, np.dot(a[:3, :3], a[:3, :3])[0, 0]
+
+s, p = total(np.arange(12.0).reshape(4, 3))
+print("compiled:", "numba.np.polynomial.polynomial_functions" in sys.modules, s, p)
+"""
+
+
+def test_cached_kernels_load_without_the_registries_and_give_the_same_numbers():
+    """rins_cal.jit.light_cache_loads: a fresh process loads the cached kernels without numba's
+    registries (numba.np.polynomial, which only the refresh imports, not imported), with the same numbers as the full refresh
+    (RINS_CAL_NUMBA_LIGHT_LOAD=0); a compile afterwards refreshes them and works."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    light = subprocess.run([sys.executable, "-c", _LIGHT], env=env, capture_output=True, text=True,
+                           check=True).stdout.splitlines()
+    full = subprocess.run([sys.executable, "-c", _LIGHT], env=dict(env, RINS_CAL_NUMBA_LIGHT_LOAD="0"),
+                          capture_output=True, text=True, check=True).stdout.splitlines()
+    assert light[0].startswith("loaded: False ") and full[0].startswith("loaded: True "), (light, full)
+    assert light[0].split()[2:] == full[0].split()[2:]                  # the same bits
+    assert light[1] == full[1] == "compiled: True 66.0 15.0"
