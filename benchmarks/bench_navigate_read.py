@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--hours", type=float, default=30.0)
     a = ap.parse_args(argv)
     from rins_cal.dataset import _scan, read_dataset, write_dataset
+    from rins_cal.earth import _field_cache_path
     from rins_cal.navigate import navigate
     from rins_cal.scenario import load_scenario
     from rins_cal.simulate import simulate
@@ -81,6 +82,7 @@ def main(argv=None) -> int:
         t_full = time.perf_counter() - t
         del full
         fresh, start, start_sl, first = [], [], [], []
+        igrf = _field_cache_path()         # the user's IGRF values, copied into each cold cache
         for i in range(3):                 # best of 3, alternating
             t = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "rins_cal.cli", "navigate", str(p)], capture_output=True,
@@ -90,7 +92,6 @@ def main(argv=None) -> int:
             # memo of rins_cal.dataset; the IGRF values kept, as a user's cache has them)
             cold = tmp / f"cache-{i}" / "rins-cal"
             cold.mkdir(parents=True)
-            igrf = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rins-cal" / "igrf.json"
             if igrf.exists():
                 shutil.copy(igrf, cold / "igrf.json")
             env = dict(os.environ, XDG_CACHE_HOME=str(cold.parent))

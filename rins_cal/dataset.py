@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import InputError
+from .caches import cache_dir
 from .outputs import atomic_write, check_outputs
 from .imudata import ImuData
 
@@ -95,10 +96,7 @@ _PASSED_KEEP = 512
 
 
 def _passed_path() -> Path:
-    import os
-
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "rins-cal" / _PASSED_NAME
+    return cache_dir() / _PASSED_NAME
 
 
 @functools.lru_cache(maxsize=1)

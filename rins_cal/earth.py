@@ -154,10 +154,8 @@ def _ppigrf_version() -> str:
 
 
 def _field_cache_path():
-    import os
-    from pathlib import Path
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "rins-cal" / "igrf.json"
+    from .caches import cache_dir
+    return cache_dir() / "igrf.json"
 
 
 def _disk_cache() -> dict:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -107,8 +106,8 @@ def draw_figures(jobs: list, workers: int | None = None) -> list:
 
 
 def default_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "rins-cal"
+    from ..caches import cache_dir
+    return cache_dir()
 
 
 def parse_triple(text: str, key: str) -> list[float]:

@@ -42,7 +42,6 @@ import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -296,7 +295,8 @@ def mission_moments(scenario=None, scheme: str | None = None, hours: float = 100
     key = _digest({"scenario": _scenario_key(sc), "arw": table.gyro_arw, "vrw": table.accel_vrw, "v": 1})
     if key in _MOMENTS:
         return _MOMENTS[key]
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rins-cal" / "design"
+    from ..caches import cache_dir
+    cache = cache_dir() / "design"
     f = cache / f"moments-{key[:24]}.npz"
     if f.exists():
         z = np.load(f)
