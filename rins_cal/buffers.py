@@ -61,6 +61,12 @@ MAX_BYTES, _ENV_ERROR = _env_bytes()
 MIN_BYTES = 1 << 20
 
 
+def _count(blocks: list, i: int) -> int:
+    """The references to ``blocks[i]`` as this call sees them: the list's, this call's own, and
+    any array anywhere that shows the block's memory."""
+    return sys.getrefcount(blocks[i])
+
+
 def _gil() -> bool:
     check = getattr(sys, "_is_gil_enabled", None)
     return True if check is None else bool(check())
@@ -80,20 +86,15 @@ class BufferPool:
         self.blocks: list[np.ndarray] = []
         self.lock = threading.Lock()
         self.enabled = self.max_bytes > 0 and _gil()
-        # the references to a block nobody else holds, as :meth:`_refs` counts them from a loop
-        # over the pool's list (the list, the loop's name, the call's argument and getrefcount's own); every test below
-        # reads it through the same loop
-        probe = [np.empty(1, np.uint8)]
-        for i in range(len(probe)):
-            block = probe[i]
-            self._own = self._refs(block)
+        # the references to a block nobody else holds, counted as every test below counts them
+        self._own = _count([np.empty(1, np.uint8)], 0)
         #: blocks handed out again, blocks made (for tests and benchmarks)
         self.reused = 0
         self.made = 0
 
-    @staticmethod
-    def _refs(block) -> int:
-        return sys.getrefcount(block)
+    def _idle(self, i: int) -> bool:
+        """Whether no array anywhere shows the memory of block ``i`` (under :attr:`lock`)."""
+        return _count(self.blocks, i) <= self._own
 
     def empty(self, shape, dtype=float) -> np.ndarray:
         if self.error is not None:
@@ -108,13 +109,8 @@ class BufferPool:
         if not self.enabled or nbytes < self.min_bytes or nbytes > self.max_bytes:
             return np.empty(shape, dtype)
         with self.lock:
-            found = -1
-            for i in range(len(self.blocks)):
-                block = self.blocks[i]
-                if block.nbytes == nbytes and self._refs(block) <= self._own:
-                    found = i
-                    break
-            block = None
+            found = next((i for i in range(len(self.blocks))
+                          if self.blocks[i].nbytes == nbytes and self._idle(i)), -1)
             if found < 0:
                 self._make_room(nbytes)
                 block = np.empty(nbytes, np.uint8)
@@ -131,10 +127,8 @@ class BufferPool:
         total = sum(b.nbytes for b in self.blocks) + nbytes
         i = 0
         while total > self.max_bytes and i < len(self.blocks):
-            block = self.blocks[i]
-            if self._refs(block) <= self._own:
-                total -= block.nbytes
-                del self.blocks[i]
+            if self._idle(i):
+                total -= self.blocks.pop(i).nbytes
             else:
                 i += 1
         # blocks in use are the users' (they leave the pool's list, so dropping them frees them)
@@ -143,12 +137,7 @@ class BufferPool:
 
     def idle_bytes(self) -> int:
         with self.lock:
-            total = 0
-            for i in range(len(self.blocks)):
-                block = self.blocks[i]
-                if self._refs(block) <= self._own:
-                    total += block.nbytes
-            return total
+            return sum(self.blocks[i].nbytes for i in range(len(self.blocks)) if self._idle(i))
 
     def release(self) -> None:
         """Let every idle block go (blocks in use stay the users'; the pool forgets them too)."""
