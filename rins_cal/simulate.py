@@ -1033,7 +1033,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     if triads[1].finishes:
         sa = 0.0
     n_threads = default_threads() if threads is None else int(threads)
-    encoder = None
     if turntable is not None and turntable.encoder:
         enc_tabs = _phase_tables(timeline)
         rng_enc = pcg.stream(run_rng(scenario.seed, run, STREAMS["encoder_noise"]))
@@ -1050,17 +1049,16 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     paper = PaperThermal(errors.thermal, errors.thermal_tau, dt, mat_nb @ mat_bs0) \
         if getattr(errors, "thermal_reading", "lag") == "paper" else None
     g_th = np.zeros((3, 3)) if paper is not None else errors.thermal
+    # the outputs, in memory a dropped result held before (rins_cal.buffers: a Monte Carlo loop
+    # pays the kernel's zeroing of fresh pages once); both paths write every row they return
+    dth, dvo, q = POOL.empty((n, 3)), POOL.empty((n, 3)), POOL.empty((n, 4))
+    lab, turn = POOL.empty(n, dtype=np.int8), POOL.empty(n, dtype=np.int16)
+    encoder = POOL.empty((n, 2)) if turntable is not None and turntable.encoder else None
+    t_stamp = POOL.empty(n) if tstate is not None else None
     if general:
         # ---- the quadrature path: ideal increments (their second thread starting the next chunk's
         # while this one's errors are applied) and errors on the main thread, a step ahead of the
         # side work (noise, processes, quantisers, encoder, time stamps, lost rows)
-        # the outputs in memory a dropped result held before (rins_cal.buffers: a Monte Carlo
-        # loop pays the kernel's zeroing of fresh pages once)
-        dth = POOL.empty((n, 3))
-        dvo = POOL.empty((n, 3))
-        q = POOL.empty((n, 4))
-        lab = POOL.empty(n, dtype=np.int8)
-        turn = POOL.empty(n, dtype=np.int16)
         chunk = min(chunk, 1 << 16)
         # two buffers: the next chunk's ideal increments start on the kinematics' second thread
         # while this chunk's errors are applied here (QuadraturePath.start: the same data)
@@ -1068,10 +1066,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         started = None
         qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
                                chunk, n_threads)
-        if turntable is not None and turntable.encoder:
-            encoder = POOL.empty((n, 2))
         if tstate is not None:
-            t_stamp = POOL.empty(n)
             keep = POOL.empty(n, dtype=bool)
             keep[:] = True
         # the side work draws from its own streams, each in order by one thread, so running it on a
@@ -1155,14 +1150,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         lost = n_out < n
         # each lane writes a step's samples k0 .. k0+m-1 from row o0 = k0 - (losses before k0) and
         # closes the step's gaps; the rows beyond are the next steps' (one lane writes each array)
-        # (the outputs in memory a dropped result held before, rins_cal.buffers)
-        dth = POOL.empty((n, 3))
-        dvo = POOL.empty((n, 3))
-        q = POOL.empty((n, 4))
-        lab = POOL.empty(n, dtype=np.int8)
-        turn = POOL.empty(n, dtype=np.int16)
-        encoder = POOL.empty((n, 2)) if turntable is not None and turntable.encoder else None
-        t_stamp = POOL.empty(n) if tstate is not None else None
         step = min(chunk, LANE_STEP)
         if paper is not None and not (any(tr.finishes for tr in triads) or encoder is not None or tstate is not None):
             step = chunk        # its cumulative sums as before (the same numbers to the last bit)
