@@ -5,7 +5,7 @@
 The quadrature path integrates the angular rate and specific force along each sample. On a
 static base by 3-point Gauss-Legendre (rins_cal.kinematics.quadrature_kernel); on a moored
 ship or a turntable base from a block Chebyshev interpolant of the exact physics
-(rins_cal.kinematics.cheb_kernel: the physics at the Chebyshev points of blocks of 1-2 s,
+(rins_cal.kinematics.cheb_kernel: the physics at the Chebyshev points of blocks of 1-4 s,
 the sample integrals and end attitudes from the interpolant, in stops, constant-rate turns
 and each phase of a ramped turn), the direct kernel (the physics
 at every Gauss-Legendre node and sample end) its reference in the same run. It is timed on:

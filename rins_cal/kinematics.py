@@ -53,8 +53,13 @@ kernel's (:func:`quadrature_kernel`, run by run, bit-identical to it). The block
 are chosen from the motion's amplitudes and frequencies (and the gimbal's rate, or its ramps'
 phases) by an a-priori bound of the interpolation error (:func:`chebyshev_bound`: Trefethen's
 theorem on the Bernstein ellipse, below 2^-53 relative, :func:`chebyshev_plan`); a base too fast for it
-at the sample rate takes :func:`quadrature_kernel`. The exact physics runs at 0.12 points a
-sample instead of 4.3 (moored-5deg-8s at 100 Hz: 23 points a block of 200 samples); against
+at the sample rate takes :func:`quadrature_kernel`. The bound's maximum on the ellipse is
+pessimistic by several degrees, the more the longer the block: each block length's a-priori
+count is lowered to what the run's own functions need (:func:`probe_degree`: their Chebyshev
+coefficients at the a-priori points on probe blocks of each kind of segment and ramp phase,
+:func:`probe_kernel`, read down to their rounding and their decay continued to 2^-53), never
+raised. The exact physics runs at 0.06 points a sample instead of 4.3 (moored-5deg-8s at
+100 Hz: 25 points a block of 400 samples; 23 a block of 200 by the bound alone); against
 the direct kernel 1e-15 of the integrals' size in the stops,
 1e-14 in the turns 300 s into a run (the two paths' roundings of the time in the turn angle:
 they grow as ulp(t), 5e-13 at 8 h, alike in both; in a ramp the gimbal's rate carries ulp(t)
@@ -82,6 +87,7 @@ in about 45 s CPU on a cold cache instead of 30.
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -1208,6 +1214,32 @@ def _fold(Xs, XEI, XOI, XEQ, XOQ):
 
 
 @numba.njit(cache=True, nogil=True)
+def probe_kernel(kbs, segs, phs, anchors, dt, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t, ph_c,
+                 prof_idx, prof_dur, prof_angle, bkind, steps, cheb_off, cheb_tau, camp, comega, cstart, cdrift,
+                 mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, out):
+    """The values :func:`cheb_kernel` interpolates, at the Chebyshev points ``cheb_tau`` of the
+    blocks starting at samples ``kbs``: for probe i the block's node values in b
+    (:func:`_cheb_block`, ``anchors[i]`` the phasors of its phasor block) turned into the
+    integrand in s of segment ``segs[i]`` (phase ``phs[i]``, -1 for a stop or a constant-rate
+    turn; :func:`_to_s_frame`), into ``out[i]`` ``(N, 16)``: the same functions as the kernel
+    interpolates, for the degree's a-posteriori check (:func:`probe_degree`)."""
+    nc = camp.shape[0]
+    P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe = _node_scratch(nc)
+    centre_fixed, vn0 = _centre_fixed(bkind, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n)
+    X = np.zeros((cheb_tau.shape[0], 16))
+    for i in range(kbs.shape[0]):
+        kb = kbs[i]
+        _cheb_block(kb, kb // PHASOR_BLOCK, anchors[i:i + 1], steps, cheb_off, cheb_tau, bkind, camp, comega,
+                    cstart, cdrift, mean, hm, lever, lat0, sin0, cos0, h0, m0, n0c0, field_n, dt, centre_fixed, vn0,
+                    P, ch, sc, smat, sw, sdw, spos, svel, sacc, vb, qe, X)
+        _to_s_frame(kb * dt, segs[i], phs[i], cheb_tau, t0s, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_t,
+                    ph_c, prof_idx, prof_dur, prof_angle, X)
+        for k in range(X.shape[0]):
+            for c in range(16):
+                out[i, k, c] = X[k, c]
+
+
+@numba.njit(cache=True, nogil=True)
 def cheb_kernel(k0, m, dt, t0s, durs, kinds, rates, axes, mat_bs0, q_bs0, coil_b, ph_start, ph_n, ph_t,
                 ph_c, prof_idx, prof_dur, prof_angle, seg_labels, seg_turn, bkind, S, ab0, anchors, steps, cheb_off,
                 cheb_tau, u_int, d_int, u_end, d_end, camp, comega, cstart, cdrift, mean, hm, lever, lat0, sin0,
@@ -1490,7 +1522,8 @@ _DOT_NS = 3.0
 _CUT_NS = 1500.0
 
 
-def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40, ramps=None):
+def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np.inf, max_nodes=40, ramps=None,
+                   degree=None):
     """The block (samples ``S``) and node count (``N``) of the block Chebyshev interpolant for
     a base of sinusoids, ``(S, N, bound)``, or None when no block length meets
     :data:`CHEB_TOL` with at most ``max_nodes`` nodes cheaper than evaluating the physics at
@@ -1498,11 +1531,16 @@ def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np
     (exact nodes a sample ``N / S``, the per-sample products ``N``, at each segment boundary
     a cut sample and a block's products more) whose bound (:func:`chebyshev_bound`,
     minimised over the ellipse) is below the tolerance; ``ramps`` the phases of ramped turns
-    the interpolant is to cover (:func:`chebyshev_bound`)."""
+    the interpolant is to cover (:func:`chebyshev_bound`). ``degree(S, N)``, where given,
+    lowers the a-priori N of each block length to what the run's own functions need
+    (``(N', estimate)``, :func:`probe_degree`); the plan's third entry is then the estimate
+    where N' < N."""
     node = _NODE_NS[0] + _NODE_NS[1] * omega.size
     best = None
     rhos = np.geomspace(1.5, 200.0, 60)
-    ns = np.arange(4, max_nodes)
+    # with the a-posteriori check, a-priori counts up to PROBE_MAX_NODES are probed (the bound is
+    # pessimistic by several nodes, the more the longer the block); the plan's count stays <= max_nodes
+    ns = np.arange(4, max_nodes if degree is None else max(max_nodes, PROBE_MAX_NODES))
     for secs in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
         S = int(round(secs / dt))
         if S < 1:
@@ -1514,9 +1552,16 @@ def chebyshev_plan(amp, omega, start, drift, dt, gimbal_rate=0.0, seg_samples=np
         ok = np.flatnonzero(b <= math.log(CHEB_TOL))
         if ok.size:
             N = int(ns[ok[0]]) + 1
+            err = float(np.exp(b[ok[0]]))
+            if degree is not None:
+                n_p, e_p = degree(S, N)
+                if n_p < N:
+                    N, err = n_p, e_p
+            if N > max_nodes:
+                continue
             cost = node * N / S + _DOT_NS * N + (_CUT_NS + _DOT_NS * N * S) / seg_samples
             if best is None or cost < best[0]:
-                best = (cost, S, N, float(np.exp(b[ok[0]])))
+                best = (cost, S, N, err)
     if best is None or best[0] >= 4.0 * node:
         return None
     return best[1], best[2], best[3]
@@ -1563,11 +1608,9 @@ class _ChebTables:
     value at each sample end, and the components' phasor offsets ``exp(i omega tau_k)``."""
 
     def __init__(self, S, N, dt, omega):
-        n = N - 1
         k = np.arange(N)
         self.S, self.N = S, N
-        self.tau = np.ascontiguousarray(S * dt * np.sin(0.5 * np.pi * k / n) ** 2)
-        self.tau[-1] = S * dt
+        self.tau, self.off = _cheb_points(S, N, dt, omega)
         bary = (-1.0) ** k
         bary[0] *= 0.5
         bary[-1] *= 0.5
@@ -1583,8 +1626,156 @@ class _ChebTables:
         self.u_int, self.d_int = (np.ascontiguousarray(x.T) for x in _folded(self.w_int[:(S + 1) // 2]))
         self.u_end, self.d_end = (np.ascontiguousarray(x.T) for x in
                                   _folded(_lagrange_rows(np.arange(S // 2 + 1) * dt, self.tau, bary)))
-        ph = np.multiply.outer(self.tau, omega)
-        self.off = np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
+
+
+def _cheb_points(S, N, dt, omega):
+    """The N Chebyshev points of the second kind of a block of S samples, from its start
+    (``tau_k = S dt sin^2(pi k / (2 (N - 1)))``, the last exactly ``S dt``), and the phasor
+    offsets ``exp(i omega tau_k)`` of the components ``(N, n_components, 2)``."""
+    k = np.arange(N)
+    tau = np.ascontiguousarray(S * dt * np.sin(0.5 * np.pi * k / (N - 1)) ** 2)
+    tau[-1] = S * dt
+    ph = np.multiply.outer(tau, omega)
+    return tau, np.ascontiguousarray(np.stack([np.cos(ph), np.sin(ph)], -1))
+
+
+#: the a-posteriori degree check (:func:`probe_degree`): coefficients relative to the vector's
+#: size are read down to PROBE_FLOOR (128 ulp; higher where the values' rounding is), their
+#: decay down to it measured from PROBE_FROM / PROBE_FLOOR (2^10) times higher and continued
+#: to CHEB_TOL; PROBE_PER_KIND pieces of each kind of segment or ramp phase, spread over the
+#: run's first PROBE_SPAN seconds; a-priori counts up to PROBE_MAX_NODES probed
+PROBE_FLOOR = 2.0 ** -45
+PROBE_FROM = 2.0 ** -35
+PROBE_PER_KIND = 6
+PROBE_MAX_NODES = 64
+PROBE_SPAN = 7200.0
+#: a floor above this is not the values' rounding (1e-11 of a turn's integrand 100 h into a
+#: run): the probe is not trusted and the a-priori count stays
+PROBE_NOISE_MAX = 2.0 ** -30
+
+
+def probe_degree(values, n_prior):
+    """The node count the probed functions need, ``(N, estimate)``: ``values`` ``(P, n_prior,
+    16)`` the integrand in s and the attitude (:func:`probe_kernel`) at the ``n_prior``
+    Chebyshev points of P probe blocks, where the a-priori bound (:func:`chebyshev_bound`)
+    holds, so that their Chebyshev coefficients are the functions' own (to below 2^-53).
+    For each probe and vector (w, f, B, u: relative to the largest norm on the block; the
+    quaternion: to 1) the coefficients' largest magnitude from degree j on, ``E_j`` (the
+    envelope over probes and vectors); ``j_f`` the first degree with ``E_j <= F`` (the floor
+    below), ``r`` the decay per degree from the last degree above 2^10 F to ``j_f`` (the
+    coefficients of these entire functions decay faster than geometrically: the rate read
+    over the visible decay is the slowest ahead); the interpolant of N points is off by at most
+    ``2 sum_{j >= N} |a_j| <= 2 F r^-(N - j_f) / (1 - 1/r)``, N the first count with that
+    below :data:`CHEB_TOL`, one more for margin. The floor F is PROBE_FLOOR, or four times
+    the last three coefficients where the values' rounding puts them higher (the time's last
+    digit in a turn angle, which grows with t: 1e-14 of the integrand 600 s into a ramp);
+    ``(n_prior, nan)`` when the coefficients do not fall to the floor, the floor is above
+    PROBE_NOISE_MAX, or the decay is slower than 1.5 a degree: the a-priori count."""
+    v = np.asarray(values, dtype=float)
+    n = v.shape[1] - 1
+    if v.shape[0] == 0 or n < 3:
+        return n_prior, float("nan")
+    j = np.arange(n + 1)
+    k = np.arange(n + 1)
+    w = np.ones(n + 1)
+    w[0] = w[-1] = 0.5
+    # a_j = (2/n) sum'' f_k T_j(x_k), x_k = -cos(pi k / n) (the points' order in the block)
+    T = (2.0 / n) * ((-1.0) ** j)[:, None] * np.cos(np.pi * np.outer(j, k) / n) * w[None, :]
+    T[0] *= 0.5
+    T[-1] *= 0.5
+    a = (T @ np.ascontiguousarray(v.transpose(1, 0, 2)).reshape(n + 1, -1)).reshape(n + 1, v.shape[0], 16)
+    env = _probe_envelope(a, np.ascontiguousarray(v))
+    env = np.maximum.accumulate(env[::-1])[::-1]
+    # the values' own rounding (the time's last digit in a turn angle grows with t): the last
+    # three coefficients are below 2^-53 by the a-priori bound, so what they show is noise
+    floor = max(PROBE_FLOOR, 4.0 * env[-3])
+    if floor > PROBE_NOISE_MAX:
+        return n_prior, float("nan")
+    below = np.flatnonzero(env <= floor)
+    if below.size == 0 or below[0] == 0:
+        return n_prior, float("nan")
+    jf = int(below[0])
+    above = np.flatnonzero(env[:jf] > floor * (PROBE_FROM / PROBE_FLOOR))
+    ja = int(above[-1]) if above.size else 0
+    r = (env[ja] / floor) ** (1.0 / (jf - ja))
+    if not np.isfinite(r) or r < 1.5:
+        return n_prior, float("nan")
+    lead = 2.0 * floor / (1.0 - 1.0 / r)
+    m = max(0, math.ceil(math.log(lead / CHEB_TOL) / math.log(r)))
+    N = jf + m + 1
+    return min(max(N, 4), n_prior), lead * r ** -(N - jf)
+
+
+@numba.njit(cache=True, nogil=True)
+def _probe_envelope(a, v):
+    """The largest Chebyshev coefficient of each degree over probes and vectors, ``(n + 1,)``:
+    ``a`` ``(n + 1, P, 16)`` the coefficients of each probe's 16 columns (``v`` ``(P, n + 1,
+    16)`` their values), those of w, f, B and u relative to the vector's largest norm on the
+    block (a zero vector: left out, it is exact), the quaternion's as they are."""
+    nn = a.shape[0]
+    env = np.zeros(nn)
+    scale = np.ones(16)
+    for p in range(v.shape[0]):
+        for g in range(4):
+            big = 0.0
+            for k in range(nn):
+                big = max(big, v[p, k, 3 * g] ** 2 + v[p, k, 3 * g + 1] ** 2 + v[p, k, 3 * g + 2] ** 2)
+            for c in range(3 * g, 3 * g + 3):
+                scale[c] = 1.0 / math.sqrt(big) if big > 0.0 else 0.0
+        for j in range(nn):
+            for c in range(16):
+                env[j] = max(env[j], abs(a[j, p, c]) * scale[c])
+    return env
+
+
+def _probe_pieces(dt, t0s, durs, kinds, rates, tabs, ramps, per_kind=PROBE_PER_KIND):
+    """The pieces :func:`probe_degree` probes: ``(segs, phs, first, last)`` (segment, phase or
+    -1, first and last whole sample), for each kind of piece the interpolant covers (stops;
+    constant-rate turns of each rate; with ``ramps`` each phase of each turn profile)
+    ``per_kind`` pieces spread over the first PROBE_SPAN of the timeline: the interpolation
+    error does not depend on the time (the values' rounding does, and only raises the floor),
+    and so the plan of a run does not depend on its length beyond that."""
+    prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = tabs
+    span = max(1, int(np.searchsorted(t0s, PROBE_SPAN, side="left")))
+    t0s, durs, kinds, rates, prof_idx = t0s[:span], durs[:span], kinds[:span], rates[:span], prof_idx[:span]
+    groups = [np.flatnonzero(kinds == 0)]
+    const = np.flatnonzero((kinds != 0) & (prof_idx < 0))
+    for r in np.unique(np.abs(rates[const])):
+        groups.append(const[np.abs(rates[const]) == r])
+    ramped = np.flatnonzero((kinds != 0) & (prof_idx >= 0)) if ramps else np.zeros(0, dtype=np.int64)
+    for p in np.unique(prof_idx[ramped]):
+        groups.append(ramped[prof_idx[ramped] == p])
+    rows = []
+    for g in groups:
+        if g.size == 0:
+            continue
+        pick = g[np.unique(np.linspace(0, g.size - 1, min(per_kind, g.size)).round().astype(np.int64))]
+        for s in pick.tolist():
+            p = int(prof_idx[s])
+            if kinds[s] != 0 and p >= 0:
+                a, nq = int(ph_start[p]), int(ph_n[p])
+                ends = np.append(ph_t[a + 1:a + nq], prof_dur[p])
+                pieces = [(a + q, t0s[s] + ph_t[a + q], t0s[s] + ends[q]) for q in range(nq)]
+            else:
+                pieces = [(-1, t0s[s], t0s[s] + durs[s])]
+            for ph, ta, tb in pieces:
+                ka, kb_ = math.ceil(ta / dt - 1e-9), math.floor(tb / dt + 1e-9) - 1
+                if kb_ >= ka:
+                    rows.append((s, ph, ka, kb_))
+    return np.asarray(rows, dtype=np.int64).reshape(-1, 4).T
+
+
+def _probe_blocks(S, pieces):
+    """The probe blocks of blocks of S samples, ``(kbs, segs, phs)``: of each piece
+    (:func:`_probe_pieces`) the blocks holding its first, middle and last whole samples."""
+    segs, phs, ka, kb = pieces
+    blk = np.stack([ka // S, ((ka + kb) // 2) // S, kb // S])                    # (3, pieces)
+    keep = np.ones(blk.shape, dtype=bool)
+    keep[1] = blk[1] != blk[0]
+    keep[2] = (blk[2] != blk[1]) & (blk[2] != blk[0])
+    n = blk.shape[1]
+    idx = np.broadcast_to(np.arange(n), blk.shape)[keep]
+    return np.ascontiguousarray(blk[keep] * S), np.ascontiguousarray(segs[idx]), np.ascontiguousarray(phs[idx])
 
 
 #: the plans and tables of the runs so far: a Monte Carlo or a benchmark simulates the same
@@ -1597,15 +1788,17 @@ def _key(*xs):
     return tuple(x.tobytes() + str(x.dtype).encode() if isinstance(x, np.ndarray) else float(x) for x in xs)
 
 
-def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=None):
-    """:func:`chebyshev_plan`, once for each spectrum, rate, segment length and ramp phases (a few kept)."""
+def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=None, degree=None, extra=b""):
+    """:func:`chebyshev_plan`, once for each spectrum, rate, segment length and ramp phases (a
+    few kept); with ``degree`` (the run's a-posteriori check) once for each ``extra``, the
+    digest of everything the check reads."""
     key = _key(np.asarray(amp, float), np.asarray(omega, float), np.asarray(start, np.int64),
                np.asarray(drift, float), dt, rate, seg_samples,
-               np.zeros((0, 4)) if ramps is None else np.asarray(ramps, float))
+               np.zeros((0, 4)) if ramps is None else np.asarray(ramps, float)) + (degree is not None, extra)
     if key not in _PLANS:
         if len(_PLANS) > 32:
             _PLANS.clear()
-        _PLANS[key] = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=ramps)
+        _PLANS[key] = chebyshev_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=ramps, degree=degree)
     return _PLANS[key]
 
 
@@ -1759,11 +1952,15 @@ class QuadraturePath:
             rate = float(np.max(np.abs(timeline.rate[const]))) if np.any(const) else 0.0
             seg_samples = float(np.mean(timeline.duration)) / dt if len(timeline) else np.inf
             ramps = _ramp_rows(self.kinds, tabs)
-            # the ramped turns' phases too where a plan covers them (else the direct kernel's)
-            self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps) if len(ramps) else None
+            # the ramped turns' phases too where a plan covers them (else the direct kernel's); the
+            # a-priori degree lowered to what this run's functions need (probe_degree)
+            digest = self._probe_digest()
+            self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps, self._degree(True),
+                                     digest) if len(ramps) else None
             self.ramps = self.plan is not None
             if self.plan is None:
-                self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples)
+                self.plan = _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, None, self._degree(False),
+                                         digest)
             if self.plan is not None:
                 self.cheb = _cached_tables(self.plan[0], self.plan[1], dt, omega)
         if not self.fused:
@@ -1778,6 +1975,54 @@ class QuadraturePath:
             self.scratch = np.empty((chunk, 2, 3, 3))
             self.seg_state = np.zeros(1, dtype=np.int64)
             self.cap = -1
+
+    def _probe_args(self):
+        """:func:`probe_kernel`'s tables of this run (after the block, node and anchor arguments)."""
+        tl = self.tl
+        prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
+        amp, omega, start, drift, mean, hm = self.ch_args
+        c = np.ascontiguousarray
+        return ((c(tl.t0, dtype=float), self.kinds, c(tl.rate, dtype=float), self.axes, self.mat_bs0, self.q_bs0,
+                 self.coil, c(ph_t), c(ph_c), c(prof_idx), c(prof_dur), c(prof_angle)),
+                (amp, omega, start, drift, mean, hm, self.lever, *self.geo[:6], self.geo[6]))
+
+    def _probe_digest(self):
+        """A digest of everything :meth:`_degree` reads (the plan's cache key)."""
+        h = hashlib.blake2b(digest_size=16)
+        tl_args, base_args = self._probe_args()
+        for x in (*tl_args, *base_args, self.channels[3], np.asarray(self.tl.duration, dtype=float),
+                  np.asarray(self.dt)):
+            x = np.asarray(x)
+            h.update(str((x.dtype, x.shape)).encode())
+            h.update(np.ascontiguousarray(x).tobytes())
+        return h.digest()
+
+    def _degree(self, ramps):
+        """``degree(S, N)`` of :func:`chebyshev_plan` for this run: the integrand and attitude
+        at the N a-priori points of its probe blocks (:func:`_probe_blocks`,
+        :func:`probe_kernel`), and the count they need (:func:`probe_degree`)."""
+        pieces = []
+
+        def degree(S, n_prior):
+            dt = self.dt
+            if not pieces:
+                pieces.append(_probe_pieces(dt, self.tl.t0, self.tl.duration, self.kinds, self.tl.rate, self.tabs,
+                                            ramps))
+            kbs, segs, phs = _probe_blocks(S, pieces[0])
+            if kbs.size == 0:
+                return n_prior, float("nan")
+            tl_args, base_args = self._probe_args()
+            amp, omega, start, drift, mean, hm, lever = base_args[:7]
+            tau, off = _cheb_points(S, n_prior, dt, omega)
+            # each block's anchor exp(i (omega B b dt + phase)) directly (the run's carries it)
+            phase = np.asarray(self.channels[3], dtype=float)
+            ang = np.multiply.outer((kbs // PHASOR_BLOCK) * (PHASOR_BLOCK * dt), omega) + phase[None, :]
+            anchors = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], -1))
+            out = np.empty((kbs.size, n_prior, 16))
+            probe_kernel(kbs, segs, phs, anchors, dt, *tl_args, self.bkind, self.phasors.steps, off, tau,
+                         *base_args, out)
+            return probe_degree(out, n_prior)
+        return degree
 
     def _node_arrays(self, cap):
         if cap > self.cap:

@@ -321,7 +321,7 @@ def _ideal(sc, tl, base, k0, m, method, threads=1):
                                    "turntable base"])
 def test_block_chebyshev_equals_the_direct_kernel(which):
     """The block Chebyshev path (rins_cal.kinematics.cheb_kernel: the exact physics at the
-    Chebyshev points of blocks of 0.5 to 2 s, the integrals and the attitude from the interpolant)
+    Chebyshev points of blocks of 0.5 to 4 s, the integrals and the attitude from the interpolant)
     against the direct kernel (the physics at every Gauss-Legendre node and sample end),
     6000 samples from 300 s into the run: every integral (w, f, B, u) to 2e-15 of its size in
     the stops; in the turns to 1e-14, the two paths' different roundings of the time (the turn
