@@ -234,41 +234,19 @@ def apply_gimbal_geometry(timeline, turntable: Turntable):
     return timeline
 
 
-#: the relative margin of the encoder's rounding by multiplication: v (1 / resolution) and
-#: v / resolution differ by a few units in the last place (1e-15 = 4.5 2^-52 of the value), so
-#: farther than this from a rounding boundary both round to the same count
-_ROUND_MARGIN = 1e-15
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def encoder_count(v, resolution, inv_res, counts):
-    """The whole count of an angle ``v`` (rad) read by an encoder of ``counts`` counts a turn
-    (``resolution`` = 2 pi / counts, ``inv_res`` = 1 / resolution), wrapped to (-N/2, N/2]:
-    ``floor(v / resolution + 0.5)`` modulo N, to the bit. The count comes from a
-    multiplication by ``inv_res`` unless it lies within :data:`_ROUND_MARGIN` of a rounding
-    boundary, where the division decides; one turn below zero is brought into [0, N) by one
-    addition (the floor of cnt / N is -1 there)."""
-    y = v * inv_res + 0.5
-    cnt = math.floor(y)
-    frac = y - cnt
-    tol = _ROUND_MARGIN * abs(y)
-    if not (tol < frac < 1.0 - tol):
-        cnt = math.floor(v / resolution + 0.5)
-    if cnt < 0 and cnt >= -counts:
-        cnt += counts
-    elif cnt < 0 or cnt >= counts:                    # else floor(cnt / N) is 0
-        cnt -= counts * math.floor(cnt / counts)      # [0, N)
-    if cnt > 0.5 * counts:
-        cnt -= counts
-    return cnt
-
-
 @numba.njit(cache=True, nogil=True)
 def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle, rates,
                    offset, noise, rng, resolution, counts, out, seg_state):
     """Encoder readings (outer, inner) at the end of samples k0 .. k0+m-1 into ``out`` (m, 2):
     angle + offset + noise, rounded to whole counts of ``resolution`` = 2 pi / ``counts`` and
-    wrapped to (-pi, pi] (or, unquantised, wrapped)."""
+    wrapped to (-pi, pi] (or, unquantised, wrapped).
+
+    A block of :data:`DRAW_BLOCK` samples at a time, in two passes while it is in cache: the
+    angles plus offset and noise, run by run of samples in one segment (a stop's angles are
+    its segment's constants, a constant-rate turn's ``rate tau``: loops without branches);
+    then the counts of the whole block, ``floor(v / resolution + 0.5)`` modulo N (a loop the
+    compiler vectorises: the division four at a time costs less than a multiplication with
+    an exact fallback near each rounding boundary, one at a time)."""
     nseg = t0s.shape[0]
     seg = seg_state[0]
     two_pi = 2.0 * math.pi
@@ -277,46 +255,82 @@ def encoder_kernel(k0, dt, t0s, g0, gax, gsign, prof_idx, ph_start, ph_n, ph_t, 
     # costs more than the draw)
     nblk = DRAW_BLOCK               # readings a block of the noise draws covers
     z = np.zeros(2 * nblk)
-    inv_res = 1.0 / resolution if resolution > 0.0 else 0.0
-    for j in range(out.shape[0]):
-        if noise > 0.0 and j % nblk == 0:
-            nz = min(nblk, out.shape[0] - j)
+    m = out.shape[0]
+    n_c = float(counts)
+    half_n = 0.5 * n_c
+    off0 = offset[0]
+    off1 = offset[1]
+    flat = out.reshape(2 * m)                 # (m, 2) C-contiguous: reading i of sample i // 2
+    for j0 in range(0, m, nblk):
+        nz = min(nblk, m - j0)
+        if noise > 0.0:
             fill(rng, True, z, 2 * nz)
-        tb = (k0 + j + 1) * dt
-        while seg + 1 < nseg and t0s[seg + 1] <= tb:
-            seg += 1
-        ang0 = g0[seg, 0]
-        ang1 = g0[seg, 1]
-        ax = gax[seg]
-        if ax >= 0:
-            tau = tb - t0s[seg]
+        j = j0
+        while j < j0 + nz:
+            tb = (k0 + j + 1) * dt
+            while seg + 1 < nseg and t0s[seg + 1] <= tb:
+                seg += 1
+            # the run of this block's samples in segment seg (each sample's end before the next segment)
+            t_next = t0s[seg + 1] if seg + 1 < nseg else 1e300
+            r = j + 1
+            while r < j0 + nz and (k0 + r + 1) * dt < t_next:
+                r += 1
+            a0 = g0[seg, 0] + off0
+            a1 = g0[seg, 1] + off1
+            ax = gax[seg]
             p = prof_idx[seg]
-            if p < 0:
-                th = rates[seg] * tau
-            elif tau >= prof_dur[p]:
-                th = prof_angle[p]
+            if ax < 0:
+                for jj in range(j, r):
+                    out[jj, 0] = a0
+                    out[jj, 1] = a1
+            elif p < 0:
+                ts = t0s[seg]
+                rate = rates[seg]
+                sg = gsign[seg]
+                ga = g0[seg, ax]
+                oa = offset[ax]
+                for jj in range(j, r):
+                    th = rate * ((k0 + jj + 1) * dt - ts)
+                    out[jj, 0] = a0
+                    out[jj, 1] = a1
+                    out[jj, ax] = (ga + th * sg) + oa
             else:
-                i = ph_start[p]
-                last = ph_start[p] + ph_n[p] - 1
-                while i < last and ph_t[i + 1] <= tau:
-                    i += 1
-                x = tau - ph_t[i]
-                th = ph_c[i, 0] + x * (ph_c[i, 1] + x * (ph_c[i, 2] + x * ph_c[i, 3]))
-            if ax == 0:
-                ang0 += th * gsign[seg]
-            else:
-                ang1 += th * gsign[seg]
-        for c in range(2):
-            v = (ang0 if c == 0 else ang1) + offset[c]
-            if noise > 0.0:
-                v += noise * z[2 * (j % nblk) + c]
-            if resolution > 0.0:
-                v = encoder_count(v, resolution, inv_res, counts) * resolution
-            else:
+                ts = t0s[seg]
+                for jj in range(j, r):
+                    tau = (k0 + jj + 1) * dt - ts
+                    if tau >= prof_dur[p]:
+                        th = prof_angle[p]
+                    else:
+                        i = ph_start[p]
+                        last = ph_start[p] + ph_n[p] - 1
+                        while i < last and ph_t[i + 1] <= tau:
+                            i += 1
+                        x = tau - ph_t[i]
+                        th = ph_c[i, 0] + x * (ph_c[i, 1] + x * (ph_c[i, 2] + x * ph_c[i, 3]))
+                    out[jj, 0] = a0
+                    out[jj, 1] = a1
+                    out[jj, ax] = (g0[seg, ax] + th * gsign[seg]) + offset[ax]
+            j = r
+        # the block's readings as one run from index 0 (a loop the compiler vectorises: an index
+        # that could be negative would need numba's wraparound, which it does not)
+        blk = flat[2 * j0:2 * (j0 + nz)]
+        if noise > 0.0:
+            for i in range(2 * nz):
+                blk[i] += noise * z[i]
+        if resolution > 0.0:
+            # the count modulo N in [0, N) (for a count in [-N, 0) the same bits as cnt + N, for
+            # one in [0, N) cnt itself), then in (-N/2, N/2]
+            for i in range(2 * nz):
+                cnt = np.floor(blk[i] / resolution + 0.5)
+                cnt = cnt - n_c * np.floor(cnt / n_c)
+                blk[i] = (cnt - n_c if cnt > half_n else cnt) * resolution
+        else:
+            for i in range(2 * nz):
+                v = blk[i]
                 v = v - two_pi * math.floor((v + math.pi) / two_pi)
                 if v <= -math.pi:
                     v += two_pi
-            out[j, c] = v
+                blk[i] = v
     seg_state[0] = seg
 
 
