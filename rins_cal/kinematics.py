@@ -1993,7 +1993,9 @@ class QuadraturePath:
         for x in (*tl_args, *base_args, self.channels[3], np.asarray(self.tl.duration, dtype=float),
                   np.asarray(self.dt)):
             x = np.asarray(x)
-            h.update(str((x.dtype, x.shape)).encode())
+            # the type and shape as bytes (str of a dtype costs some 30 us: a per-call cost here)
+            h.update(x.dtype.str.encode())
+            h.update(np.asarray(x.shape, dtype=np.int64).tobytes())
             h.update(np.ascontiguousarray(x).tobytes())
         return h.digest()
 
