@@ -212,5 +212,17 @@ def per_row(sc, runs: int, rpt: int) -> int:
     return 0
 
 
+def _in_scratch() -> int:
+    """:func:`main` with Dask's scratch space (dask-scratch-space, which its clusters leave in
+    the temporary folder) in a folder of this run's, removed at the end."""
+    import tempfile
+
+    import dask
+
+    with tempfile.TemporaryDirectory(prefix="bench_scaling_") as scratch, \
+            dask.config.set({"temporary-directory": scratch}):
+        return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_in_scratch())
