@@ -1675,12 +1675,11 @@ def probe_degree(values, n_prior):
     n = v.shape[1] - 1
     if v.shape[0] == 0 or n < 3:
         return n_prior, float("nan")
-    j = np.arange(n + 1)
-    k = np.arange(n + 1)
+    j = np.arange(n + 1)                     # the degrees, and the points' indices k
     w = np.ones(n + 1)
     w[0] = w[-1] = 0.5
     # a_j = (2/n) sum'' f_k T_j(x_k), x_k = -cos(pi k / n) (the points' order in the block)
-    T = (2.0 / n) * ((-1.0) ** j)[:, None] * np.cos(np.pi * np.outer(j, k) / n) * w[None, :]
+    T = (2.0 / n) * ((-1.0) ** j)[:, None] * np.cos(np.pi * np.outer(j, j) / n) * w[None, :]
     T[0] *= 0.5
     T[-1] *= 0.5
     a = (T @ np.ascontiguousarray(v.transpose(1, 0, 2)).reshape(n + 1, -1)).reshape(n + 1, v.shape[0], 16)
@@ -1784,8 +1783,15 @@ _PLANS: dict = {}
 _TABLES: dict = {}
 
 
+def _array_bytes(x) -> bytes:
+    """An array as key bytes: its type and shape, then its data (C order). The type as
+    ``dtype.str``: the str of a dtype costs some 30 us, a per-call cost in a Monte Carlo."""
+    x = np.asarray(x)
+    return x.dtype.str.encode() + np.asarray(x.shape, dtype=np.int64).tobytes() + np.ascontiguousarray(x).tobytes()
+
+
 def _key(*xs):
-    return tuple(x.tobytes() + str(x.dtype).encode() if isinstance(x, np.ndarray) else float(x) for x in xs)
+    return tuple(_array_bytes(x) if isinstance(x, np.ndarray) else float(x) for x in xs)
 
 
 def _cached_plan(amp, omega, start, drift, dt, rate, seg_samples, ramps=None, degree=None, extra=b""):
@@ -1992,29 +1998,25 @@ class QuadraturePath:
         tl_args, base_args = self._probe_args()
         for x in (*tl_args, *base_args, self.channels[3], np.asarray(self.tl.duration, dtype=float),
                   np.asarray(self.dt)):
-            x = np.asarray(x)
-            # the type and shape as bytes (str of a dtype costs some 30 us: a per-call cost here)
-            h.update(x.dtype.str.encode())
-            h.update(np.asarray(x.shape, dtype=np.int64).tobytes())
-            h.update(np.ascontiguousarray(x).tobytes())
+            h.update(_array_bytes(x))
         return h.digest()
 
     def _degree(self, ramps):
         """``degree(S, N)`` of :func:`chebyshev_plan` for this run: the integrand and attitude
         at the N a-priori points of its probe blocks (:func:`_probe_blocks`,
         :func:`probe_kernel`), and the count they need (:func:`probe_degree`)."""
-        pieces = []
+        dt = self.dt
+
+        @functools.cache
+        def pieces():                        # only where the plan is not cached: made on the first call
+            return _probe_pieces(dt, self.tl.t0, self.tl.duration, self.kinds, self.tl.rate, self.tabs, ramps)
 
         def degree(S, n_prior):
-            dt = self.dt
-            if not pieces:
-                pieces.append(_probe_pieces(dt, self.tl.t0, self.tl.duration, self.kinds, self.tl.rate, self.tabs,
-                                            ramps))
-            kbs, segs, phs = _probe_blocks(S, pieces[0])
+            kbs, segs, phs = _probe_blocks(S, pieces())
             if kbs.size == 0:
                 return n_prior, float("nan")
             tl_args, base_args = self._probe_args()
-            amp, omega, start, drift, mean, hm, lever = base_args[:7]
+            omega = self.ch_args[1]
             tau, off = _cheb_points(S, n_prior, dt, omega)
             # each block's anchor exp(i (omega B b dt + phase)) directly (the run's carries it)
             phase = np.asarray(self.channels[3], dtype=float)
