@@ -74,7 +74,8 @@ nothing stored per node. Any other base motion takes the node arrays: :func:`nod
 :func:`ideal_kernel` (the gimbal and the quadrature); the two agree to round-off
 (``tests/test_moored.py``). :func:`errors_kernel` applies the sensor errors in sample order.
 The kinematic kernels compute every sample alone and release the GIL:
-:class:`QuadraturePath` runs them on two halves of a chunk on two threads, and the data do
+:class:`QuadraturePath` runs them on two halves of a chunk (``threads`` 2, or
+:meth:`QuadraturePath.parts` for a caller that schedules them itself), and the data do
 not depend on the number of threads (numba's ``prange`` would do the same but triples the
 compile time). In the hot loop no array is rebound or passed through a branchy inline
 helper: numba's reference counts then stay out of it (atomic operations on arrays both
@@ -1923,8 +1924,6 @@ class QuadraturePath:
         self.turns = timeline.turn.astype(np.int16)
         self.lever = np.ascontiguousarray(lever, dtype=float)
         self.gpool = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
-        #: the second thread's share of a started chunk (:meth:`start`), balanced as chunks go
-        self.share = 0.75
         self.vec0 = np.ascontiguousarray(np.asarray(vecs_b, dtype=float)[None])
         # a scheme visits few attitudes: convert each distinct one (bit pattern) once
         _, first, inv = np.unique(self.mat_bs0.reshape(-1, 9).view(np.dtype((np.void, 72))).ravel(),
@@ -2053,52 +2052,10 @@ class QuadraturePath:
                           for _ in range(2)]
         return self._tabs
 
-    def start(self, k0, m, integ, q, lab, turn, share=None):
-        """:meth:`ideal` in two steps: the first ``share`` of the samples (at a block boundary)
-        starts on the second thread now; the returned ``finish()`` computes the rest on the
-        calling thread and waits for both. Between the two the caller may do other work (the
-        previous chunk's sensor errors): the ideal increments then overlap it. The same data
-        as :meth:`ideal` for any ``share``. Without a second thread, or off the block Chebyshev
-        path, ``finish()`` does all of it.
-
-        ``share`` None: balanced from the previous calls (:attr:`share`): the threads' end
-        times measured, the split moved by half the samples that would have made them end
-        together (the caller's work between the two steps included). Only the split moves:
-        the data are the same."""
-        if self.plan is None or self.gpool is None:
-            return lambda: self.ideal(k0, m, integ, q, lab, turn)
-        auto = share is None
-        calls = self._cheb_calls(k0, m, integ, q, lab, turn, self.share if auto else share)
-        if len(calls) < 2:
-            return lambda: calls[0][0](*calls[0][1:])
-        side_t = [0.0, 0.0]
-
-        def side(fn, *a):
-            t = time.perf_counter()
-            fn(*a)
-            side_t[0], side_t[1] = t, time.perf_counter()
-
-        fut = self.gpool.submit(side, *calls[0])
-
-        def finish():
-            fn, *a = calls[-1]
-            t = time.perf_counter()
-            fn(*a)
-            t_main = time.perf_counter()
-            fut.result()
-            if auto:
-                n_side, n_main = calls[0][3], calls[-1][3]
-                rate = (side_t[1] - side_t[0]) / n_side + (t_main - t) / n_main
-                if rate > 0.0:
-                    # > 0: the second thread sat idle that long; move samples to it
-                    x = (t_main - side_t[1]) / rate
-                    self.share = min(0.97, max(0.5, self.share + 0.5 * x / m))
-        return finish
-
     @staticmethod
     def chunks(n, chunk):
         """``(k0, m)`` of the chunks of n samples for a caller that overlaps a chunk's other work
-        with the next chunk's :meth:`start`: chunks of ``chunk`` samples, the rest split so that
+        with the next chunk's ideal increments: chunks of ``chunk`` samples, the rest split so that
         the last (whose other work overlaps nothing) is at most an eighth of a chunk."""
         out = [(k0, min(chunk, n - k0)) for k0 in range(0, n, chunk)]
         k0, m = out[-1]
@@ -2107,14 +2064,23 @@ class QuadraturePath:
             out[-1:] = [(k0, m - tail), (k0 + m - tail, tail)]
         return out
 
-    def _cheb_calls(self, k0, m, integ, q, lab, turn, share):
+    def parts(self, k0, m, integ, q, lab, turn):
+        """:meth:`ideal` as one or two callables: this call does what must go in chunk order
+        (the block anchors), the callables the rest, in any order and on any threads (the two
+        halves of the block Chebyshev path, :meth:`_cheb_calls`; the other paths one call)."""
+        if self.plan is None:
+            return [functools.partial(self.ideal, k0, m, integ, q, lab, turn)]
+        return [functools.partial(*c) for c in self._cheb_calls(k0, m, integ, q, lab, turn, 0.5, split=True)]
+
+    def _cheb_calls(self, k0, m, integ, q, lab, turn, share, split=None):
         """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at a block
-        boundary near ``share`` of them (no block evaluated twice) with a second thread, else one."""
+        boundary near ``share`` of them (no block evaluated twice) with a second thread (or
+        ``split``), else one."""
         dt, S = self.dt, self.plan[0]
         ab0 = ((k0 // S) * S) // PHASOR_BLOCK
         anchors = self.phasors.anchors_for(ab0, (k0 + m - 1) // PHASOR_BLOCK)
         parts = [(0, m)]
-        if self.gpool is not None:
+        if self.gpool is not None if split is None else split:
             cut = -(-(k0 + int(m * share)) // S) * S - k0
             if 0 < cut < m:
                 parts = [(0, cut), (cut, m)]

@@ -25,9 +25,11 @@ channel (:func:`_encoder_run`) are three chains of steps
 the lost samples left out as the rows are copied), each step taken by whichever of the two
 threads is free (:class:`_Chains`), each chain's steps in order. The per-sample paths pass no
 array to a helper (each would cost atomic reference counting every sample, on arrays both
-lanes share); the quadrature path (:mod:`rins_cal.kinematics`) computes a step's ideal increments while a second
-thread finishes the step before. Every stream is drawn in order by one thread, so the data do
-not depend on the thread count or the chunk.
+lanes share). The quadrature path (:mod:`rins_cal.kinematics`) is chains of steps the same way:
+a step's preparation (in order), the two halves of its ideal increments (side by side), each
+triad's errors, processes and quantiser, the encoder, the time stamps and the removal of the
+lost rows, each step ready once the steps it reads are done. Every stream is drawn in order by
+one chain, so the data do not depend on the thread count or the chunk.
 """
 from __future__ import annotations
 
@@ -88,6 +90,13 @@ SCHED_STEP = 1 << 16
 #: gyro run 0.114 s, accelerometer run 0.080 s, encoder 0.045 s): the free thread takes the
 #: chain with the most work left
 CHAIN_COST = {"g": 1.0, "a": 0.7, "e": 0.4}
+#: the quadrature path's chains (:class:`_Chains`; ideal increments, gyro, accelerometer,
+#: encoder, time stamps, lost rows) relative to one another, measured one-thread at 2 h on
+#: a wobbling base with ramped turns and every new sensor error
+GENERAL_COST = {"p": 100.0, "k1": 0.5, "k2": 0.5, "g": 1.0, "a": 0.8, "e": 0.3, "t": 0.1, "c": 0.2}
+#: the ring of ideal-increment buffers of the quadrature path: its "k" chain may run this many
+#: steps ahead of the chains that read them
+GENERAL_RING = 3
 
 
 @numba.njit(cache=True, nogil=True)
@@ -795,39 +804,51 @@ def _scheme_timeline(scheme, duration: float, turntable) -> Timeline:
 
 class _Chains:
     """Chains of steps shared by the threads: ``chains`` maps a name to ``fn(k0, m)``, which must
-    see its chain's steps in order (its streams and carried state), one at a time; the chains
-    are independent. Each thread calls :meth:`work`: it takes the next step of the free chain
-    with the most work left (``cost`` per sample), runs it, and so on until every step is
-    handed out; with nothing free it waits for a step to end. The data cannot depend on which
-    thread runs what; a thread without a core simply runs fewer steps."""
+    see its chain's steps in order (its streams and carried state), one at a time. Each thread
+    calls :meth:`work`: it takes the next step of the ready chain with the most work left
+    (``cost`` per sample), runs it, and so on until every step is handed out; with nothing
+    ready it waits for a step to end. The steps are ``bounds`` (``(k0, m)``, every chain the
+    same; default: ``step`` samples each). ``after`` maps a chain to the steps it waits for,
+    ``(other, lag)``: its step s is ready once ``other``'s step s + lag is done (lag 0: the
+    same step; lag -R: a ring of R buffers, step s - R done with its slot). The data cannot
+    depend on which thread runs what; a thread without a core simply runs fewer steps."""
 
-    def __init__(self, chains: dict, n: int, step: int, cost: dict):
-        self.chains, self.n, self.step, self.cost = chains, n, step, cost
-        self.next = dict.fromkeys(chains, 0)
-        self.done = dict.fromkeys(chains, 0)
+    def __init__(self, chains: dict, n: int, step: int, cost: dict, bounds=None, after=None):
+        self.chains, self.n, self.cost = chains, n, cost
+        self.bounds = bounds if bounds is not None else [(k0, min(step, n - k0)) for k0 in range(0, n, step)]
+        self.after = after or {}
+        self.left = [n - k0 for k0, _ in self.bounds]
+        self.next = dict.fromkeys(chains, 0)          # the next step to hand out
+        self.done = dict.fromkeys(chains, 0)          # steps done (in order: one at a time)
         self.busy: set = set()
         self.error: BaseException | None = None
         self.cond = threading.Condition()
 
+    def _ready(self, c) -> bool:
+        s = self.next[c]
+        return (c not in self.busy and s < len(self.bounds)
+                and all(self.done[o] >= s + 1 + lag for o, lag in self.after.get(c, ())))
+
     def work(self, progress=None):
         """Run steps until none is left to hand out; ``progress(done, n)`` after each of this
         thread's steps (done: the samples every chain has finished)."""
+        nb = len(self.bounds)
         while True:
             with self.cond:
                 while True:
                     if self.error is not None:
                         return
-                    free = [c for c in self.chains if c not in self.busy and self.next[c] < self.n]
+                    free = [c for c in self.chains if self._ready(c)]
                     if free:
                         break
-                    if all(k >= self.n for k in self.next.values()):
+                    if all(s >= nb for s in self.next.values()):
                         return
                     self.cond.wait()
-                c = max(free, key=lambda c: (self.n - self.next[c]) * self.cost.get(c, 1.0))
-                k0 = self.next[c]
-                m = min(self.step, self.n - k0)
-                self.next[c] = k0 + m
+                c = max(free, key=lambda c: self.left[self.next[c]] * self.cost.get(c, 1.0))
+                s = self.next[c]
+                self.next[c] = s + 1
                 self.busy.add(c)
+            k0, m = self.bounds[s]
             try:
                 self.chains[c](k0, m)
             except BaseException as exc:
@@ -837,9 +858,10 @@ class _Chains:
                 raise
             with self.cond:
                 self.busy.discard(c)
-                self.done[c] = k0 + m
+                self.done[c] = s + 1
                 self.cond.notify_all()
-                done = min(self.done.values())
+                d = min(self.done.values())
+            done = self.bounds[d - 1][0] + self.bounds[d - 1][1] if d > 0 else 0
             if progress is not None and 0 < done < self.n:
                 progress(done, self.n)
 
@@ -1056,81 +1078,92 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     encoder = POOL.empty((n, 2)) if turntable is not None and turntable.encoder else None
     t_stamp = POOL.empty(n) if tstate is not None else None
     if general:
-        # ---- the quadrature path: ideal increments (their second thread starting the next chunk's
-        # while this one's errors are applied) and errors on the main thread, a step ahead of the
-        # side work (noise, processes, quantisers, encoder, time stamps, lost rows)
-        chunk = min(chunk, 1 << 16)
-        # two buffers: the next chunk's ideal increments start on the kinematics' second thread
-        # while this chunk's errors are applied here (QuadraturePath.start: the same data)
-        integs = (POOL.empty((chunk, 4, 3)), POOL.empty((chunk, 4, 3)))
-        started = None
+        # ---- the quadrature path as chains of steps (_Chains), each step taken by whichever
+        # thread is free: the ideal increments ("k": QuadraturePath.ideal, into a ring of
+        # GENERAL_RING buffers), the gyro's errors, processes and quantiser ("g", after "k"'s
+        # step), the accelerometer's ("a"), the encoder ("e"), the time stamps ("t") and the
+        # lost rows' removal ("c", after every writer of the step). Every stream is drawn in
+        # order by one chain, so the data do not depend on the threads or on who ran what
+        step = min(chunk, SCHED_STEP)
+        bounds = QuadraturePath.chunks(n, step)
+        ring = min(GENERAL_RING, len(bounds))
+        integs = [POOL.empty((step, 4, 3)) for _ in range(ring)]
         qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
-                               chunk, n_threads)
+                               step, 1)
+        slot = {k0: i % ring for i, (k0, _) in enumerate(bounds)}
         if tstate is not None:
             keep = POOL.empty(n, dtype=bool)
             keep[:] = True
-        # the side work draws from its own streams, each in order by one thread, so running it on a
-        # second thread beside the main kernel cannot change a number: threads=1 gives the same data
         finish = any(tr.finishes for tr in triads)
-        busy = bool(finish) or encoder is not None or tstate is not None
-        pool = ThreadPoolExecutor(max_workers=1) if (busy and n_threads > 1) else _SerialPool()
-        pending = []
+        fused = paper is None and finish
+        tg, ta_ = triads
+
+        halves = {}
+
+        def prepare_step(k0, m):
+            # in order: what the step's ideal increments need from the ones before (the block
+            # anchors); its halves go to "k1" and "k2", which may run side by side
+            sl = slice(k0, k0 + m)
+            halves[k0] = qpath.parts(k0, m, integs[slot[k0]][:m], q[sl], lab[sl], turn[sl])
+
+        def half_step(i):
+            def run(k0, m):
+                part = halves[k0]
+                if i < len(part):
+                    part[i]()
+            return run
+
+        def gyro_step(k0, m):
+            sl, integ = slice(k0, k0 + m), integs[slot[k0]][:m]
+            if fused:
+                # the triads share nothing: the gyro's errors, processes and quantiser here, the
+                # accelerometer's in their own chain
+                gyro_errors_kernel(m, dt, integ, gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay,
+                                   tau_c, rng_g, sg, dth[sl], tg.finishes, *tg.kernel_args[1:])
+                return
+            errors_kernel(m, dt, integ, gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, am,
+                          errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
+            if paper is not None:
+                dth[sl] += paper.increments(q[sl])
+            if finish:
+                _finish(tg, ta_, dth[sl], dvo[sl])
+
+        def accel_step(k0, m):
+            sl = slice(k0, k0 + m)
+            accel_errors_kernel(m, dt, integs[slot[k0]][:m], am, errors.accel_bias, rng_a, sa, dvo[sl],
+                                ta_.finishes, *ta_.kernel_args[1:])
+
+        chains = {"p": prepare_step, "k1": half_step(0), "k2": half_step(1), "g": gyro_step}
+        writers = ["k1", "k2", "g"]
+        if fused:
+            chains["a"] = accel_step
+            writers.append("a")
+        # a ring slot is free again once every chain reading it is done with it
+        ideal = [("k1", 0), ("k2", 0)]
+        after = {"k1": [("p", 0)], "k2": [("p", 0)], "g": ideal, "a": ideal,
+                 "p": [(w, -ring) for w in writers[2:]]}
+        if encoder is not None:
+            chains["e"] = lambda k0, m: encoder_kernel(k0, *enc_args, encoder[k0:k0 + m], enc_state)
+            writers.append("e")
+        if tstate is not None:
+            chains["t"] = lambda k0, m: _timing_chunk(tstate, k0, m, t_stamp[k0:k0 + m], keep[k0:k0 + m])
+            writers.append("t")
         compactor = None
         if tstate is not None and timing.drop_rate > 0:
             compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
-        # the last chunk's errors overlap nothing: it is made small (QuadraturePath.chunks)
-        bounds = QuadraturePath.chunks(n, chunk)
-        split = None
-        # the gyro's errors stage shares the kinematics' second thread (none: run in place)
-        gside = qpath.gpool if qpath.gpool is not None else _SerialPool()
-        for ci, (k0, m) in enumerate(bounds):
-            sl = slice(k0, k0 + m)
-            side = []
-            if encoder is not None:
-                side.append(pool.submit(encoder_kernel, k0, *enc_args, encoder[sl], enc_state))
-            if tstate is not None:
-                side.append(pool.submit(_timing_chunk, tstate, k0, m, t_stamp[sl], keep[sl]))
-            integ = integs[ci % 2]
-            (started or qpath.start(k0, m, integ[:m], q[sl], lab[sl], turn[sl], share=0.5))()
-            k1, m1 = bounds[ci + 1] if ci + 1 < len(bounds) else (n, 0)
-            if split is not None:            # (done: it ran before the share of this chunk it waited on)
-                split.result()
-                split = None
-            fused = paper is None and finish
-            if fused:
-                # the triads share nothing: the gyro's errors, processes and quantiser go to the
-                # kinematics' second thread ahead of its share of the next chunk (so that share's
-                # balancing, QuadraturePath.start, counts them), the accelerometer's run here
-                # beside the next chunk's start; each stream is still drawn in order by one thread
-                tg, ta_ = triads
-                split = gside.submit(gyro_errors_kernel, m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic,
-                                     g_th, tau_state, decay, tau_c, rng_g, sg, dth[sl], tg.finishes,
-                                     *tg.kernel_args[1:])
-            started = qpath.start(k1, m1, integs[(ci + 1) % 2][:m1], q[k1:k1 + m1], lab[k1:k1 + m1],
-                                  turn[k1:k1 + m1]) if m1 > 0 else None
-            if fused:
-                accel_errors_kernel(m, dt, integ[:m], am, errors.accel_bias, rng_a, sa, dvo[sl], ta_.finishes,
-                                    *ta_.kernel_args[1:])
-            else:
-                errors_kernel(m, dt, integ[:m], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay,
-                              tau_c, am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
-                if paper is not None:
-                    dth[sl] += paper.increments(q[sl])
-                if finish:
-                    side.append(pool.submit(_finish, triads[0], triads[1], dth[sl], dvo[sl]))
-            if compactor is not None:            # it copies rows of dth: after the gyro's stage wrote them
-                side.append(pool.submit(_after, split, compactor.run, k0, m))
-            for f in pending:
-                f.result()
-            if progress is not None and k0 > 0:
-                progress(k0, n)
-            pending = side
-        for f in pending:
-            f.result()
-        if split is not None:
-            split.result()
-        pool.shutdown()
-        qpath.close()
+            chains["c"] = compactor.run
+            after["c"] = [(w, 0) for w in writers]
+        sched = _Chains(chains, n, step, GENERAL_COST, bounds=bounds, after=after)
+        pool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
+        side = pool.submit(sched.work) if pool is not None else None
+        try:
+            sched.work(progress)
+        finally:
+            if side is not None:
+                side.result()
+            if pool is not None:
+                pool.shutdown()
+            qpath.close()
         if tstate is not None and tstate.n_dropped:
             kept = compactor.dst
             dth, dvo, q, lab, turn, t_stamp = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))

@@ -371,9 +371,10 @@ def test_block_chebyshev_plan_falls_back_when_the_bound_fails():
     assert chebyshev_plan(amp, omega, start, drift, 0.01) is not None
 
 
-def test_started_chunks_equal_the_ideal_increments():
-    """QuadraturePath.start (a share of the chunk on the second thread now, the rest when the
-    caller finishes it) gives the bits of ideal() for any share, threads or chunking."""
+def test_parts_equal_the_ideal_increments():
+    """QuadraturePath.parts (the chunk's in-order preparation now, its halves as callables run
+    in any order, as the simulator's chains run them) gives the bits of ideal() for any
+    threads or chunking."""
     from rins_cal.kinematics import QuadraturePath
     from rins_cal.simulate import _phase_tables
 
@@ -384,21 +385,28 @@ def test_started_chunks_equal_the_ideal_increments():
     field = np.array([2e-5, 3e-5, -4e-5])
     n = 10000
     res = []
-    shares = []
-    for threads, chunk, share in ((1, n, 0.5), (2, 3000, 0.65), (2, 4096, 0.2), (2, 1000, None)):
+    for threads, chunk, how in ((1, n, "ideal"), (2, 3000, "ideal"), (1, 4096, "parts"), (1, 1000, "reversed")):
         qp = QuadraturePath(tl, _phase_tables(tl), mot, vecs, sc.mat_nb, mot.lever_b, sc.site, field, sc.dt, chunk,
                             threads)
         out = np.empty((n, 4, 3)), np.empty((n, 4)), np.empty(n, np.int8), np.empty(n, np.int16)
+        later = []
+        halves = []
         for k0, m in QuadraturePath.chunks(n, chunk):
             sl = slice(k0, k0 + m)
-            qp.start(k0, m, *(x[sl] for x in out), share=share)()
-            shares.append(qp.share)
+            if how == "ideal":
+                qp.ideal(k0, m, *(x[sl] for x in out))
+                continue
+            parts = qp.parts(k0, m, *(x[sl] for x in out))
+            assert 1 <= len(parts) <= 2            # two halves meeting at a block boundary where the chunk has one
+            halves.append(len(parts))
+            later += parts
+        for fn in (later[::-1] if how == "reversed" else later):
+            fn()
+        assert how == "ideal" or 2 in halves          # the block Chebyshev path, split
         qp.close()
         res.append(out)
     for r in res[1:]:
         assert all(np.array_equal(a, b) for a, b in zip(res[0], r))
-    # the balanced split (share None) moves, within its bounds
-    assert all(0.5 <= s <= 0.97 for s in shares) and len(set(shares)) > 1
 
 
 def test_chunks_cover_the_run_with_a_small_last_chunk():
