@@ -866,18 +866,18 @@ class _Chains:
                 progress(done, self.n)
 
 
-class _SerialPool:
-    """Stands in for a thread pool when there is nothing to run beside the main kernel."""
+_SIDE = threading.local()
 
-    def submit(self, fn, *args):
-        fn(*args)
-        return self
 
-    def result(self):
-        return None
-
-    def shutdown(self):
-        pass
+def _side_pool() -> ThreadPoolExecutor:
+    """The calling thread's own worker for the second thread of :func:`simulate`, made once and
+    kept (a thread's start is some 0.2 ms a call, a Monte Carlo's many calls); made anew in a
+    forked child, which inherits the object but not its thread."""
+    pool = getattr(_SIDE, "pool", None)
+    if pool is None or _SIDE.pid != os.getpid():
+        pool = _SIDE.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rins-cal-simulate")
+        _SIDE.pid = os.getpid()
+    return pool
 
 
 def default_threads() -> int:
@@ -1154,15 +1154,12 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             chains["c"] = compactor.run
             after["c"] = [(w, 0) for w in writers]
         sched = _Chains(chains, n, step, GENERAL_COST, bounds=bounds, after=after)
-        pool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
-        side = pool.submit(sched.work) if pool is not None else None
+        side = _side_pool().submit(sched.work) if n_threads > 1 else None
         try:
             sched.work(progress)
         finally:
             if side is not None:
                 side.result()
-            if pool is not None:
-                pool.shutdown()
             qpath.close()
         if tstate is not None and tstate.n_dropped:
             kept = compactor.dst
@@ -1251,7 +1248,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
                 _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
 
-        pool = ThreadPoolExecutor(max_workers=1) if n_threads > 1 else None
+        pool = _side_pool() if n_threads > 1 else None
         if paper is None:
             sched = _Chains(chains, n, step, CHAIN_COST)
             side = pool.submit(sched.work) if pool is not None else None
@@ -1275,8 +1272,6 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     progress(k0, n)
             if side is not None:
                 side.result()
-        if pool is not None:
-            pool.shutdown()
         if lost:
             dth, dvo, q, lab, turn, t_stamp = (a[:n_out] for a in (dth, dvo, q, lab, turn, t_stamp))
             if encoder is not None:

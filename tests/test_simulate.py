@@ -211,3 +211,30 @@ def test_lanes_in_steps_or_in_one_call_give_the_same_data(scenario, monkeypatch)
     assert a.meta["timing"]["n_dropped"] > 10 and len(a.dtheta) == 20000 - a.meta["timing"]["n_dropped"]
     done = [d for d, _ in seen]
     assert len(seen) > 3 and done == sorted(done) and seen[-1] == (20000, 20000)
+
+
+def _simulate_in_child(scenario, queue):
+    d = simulate(scenario, duration=60.0, threads=2)
+    queue.put(d.dtheta.tobytes())
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
+def test_forked_child_simulates_with_its_own_side_thread(scenario):
+    """simulate keeps one worker thread per calling thread (simulate._side_pool); a child
+    forked after a simulation inherits the object but not the thread: its simulation must
+    make a new one and finish (not wait for a thread that is not there), with the same data."""
+    import multiprocessing
+
+    parent = simulate(scenario, duration=60.0, threads=2)
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_simulate_in_child, args=(scenario, queue))
+    child.start()
+    try:
+        got = queue.get(timeout=120)
+    finally:
+        child.join(timeout=30)
+        if child.is_alive():
+            child.kill()
+    assert child.exitcode == 0
+    assert got == parent.dtheta.tobytes()
