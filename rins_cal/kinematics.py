@@ -90,7 +90,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np

@@ -93,7 +93,7 @@ CHAIN_COST = {"g": 1.0, "a": 0.7, "e": 0.4}
 #: the quadrature path's chains (:class:`_Chains`; ideal increments, gyro, accelerometer,
 #: encoder, time stamps, lost rows) relative to one another, measured one-thread at 2 h on
 #: a wobbling base with ramped turns and every new sensor error
-GENERAL_COST = {"p": 100.0, "k1": 0.5, "k2": 0.5, "g": 1.0, "a": 0.8, "e": 0.3, "t": 0.1, "c": 0.2}
+GENERAL_COST = {"p": 100.0, "k1": 0.5, "k2": 0.5, "g": 1.0, "a": 0.8, "e": 0.3, "t": 0.1, "o": 0.1}
 #: the ring of ideal-increment buffers of the quadrature path: its "k" chain may run this many
 #: steps ahead of the chains that read them
 GENERAL_RING = 3
@@ -886,34 +886,20 @@ def default_threads() -> int:
     return 2 if (os.cpu_count() or 1) >= 2 else 1
 
 
-def _timing_chunk(tstate, k0, m, t_out, keep_out):
-    tstate.chunk_into(k0, t_out, keep_out)
-
-
-class _Compactor:
-    """Drops the lost samples' rows step by step, as each step is finished (its rows still in
-    cache): the kept rows move down over the lost ones, run by run (``a[mask]`` costs several
-    times more). Rows only ever move down, so the step being computed meanwhile is untouched."""
-
-    def __init__(self, arrays, keep):
-        self.arrays = arrays
-        self.keep = keep
-        self.dst = 0
-
-    def run(self, k0: int, m: int):
-        drop = np.flatnonzero(~self.keep[k0:k0 + m])
-        if self.dst == k0 and len(drop) == 0:
-            self.dst = k0 + m
-            return
-        src, dst = k0, self.dst
-        for d in list(k0 + drop) + [k0 + m]:
-            run = int(d) - src
-            if run > 0 and dst != src:
-                for a in self.arrays:
-                    a[dst:dst + run] = a[src:src + run]
-            dst += run
-            src = int(d) + 1
-        self.dst = dst
+def _pieces(k0: int, m: int, drops: np.ndarray):
+    """``(a, b, o)``: samples k0 .. k0+m-1 in pieces a .. b-1 whose samples go to rows o ..
+    o+b-a-1 (o = a minus the lost samples before a), each piece ending with a lost sample
+    (or the step): its row is the next kept sample's, which the piece after overwrites, so a
+    chain that writes its pieces in order leaves the lost samples out without moving a row."""
+    lo, hi = np.searchsorted(drops, [k0, k0 + m])
+    a, o = k0, k0 - int(lo)
+    for i in range(int(lo), int(hi)):
+        b = int(drops[i]) + 1
+        yield a, b, o
+        o += b - a - 1
+        a = b
+    if a < k0 + m:
+        yield a, k0 + m, o
 
 
 def _phase_tables(timeline: Timeline):
@@ -1082,8 +1068,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         # thread is free: the ideal increments ("k": QuadraturePath.ideal, into a ring of
         # GENERAL_RING buffers), the gyro's errors, processes and quantiser ("g", after "k"'s
         # step), the accelerometer's ("a"), the encoder ("e"), the time stamps ("t") and the
-        # lost rows' removal ("c", after every writer of the step). Every stream is drawn in
-        # order by one chain, so the data do not depend on the threads or on who ran what
+        # lost samples left out ("o" copies the step's attitudes and labels to their rows where
+        # samples are lost). Every stream is drawn in order by one chain, so the data do not
+        # depend on the threads or on who ran what
         step = min(chunk, SCHED_STEP)
         bounds = QuadraturePath.chunks(n, step)
         ring = min(GENERAL_RING, len(bounds))
@@ -1091,9 +1078,14 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
                                step, 1)
         slot = {k0: i % ring for i, (k0, _) in enumerate(bounds)}
-        if tstate is not None:
-            keep = POOL.empty(n, dtype=bool)
-            keep[:] = True
+        # the lost samples, drawn up front (the numbers TimingState.chunk_into finds chunk by
+        # chunk): each writer puts a step's samples in their final rows, piece by piece (_pieces)
+        drops = tstate.losses(n) if tstate is not None and timing.drop_rate > 0 else np.zeros(0, dtype=np.int64)
+        lost = len(drops) > 0
+        if lost:
+            # the ideal attitudes and labels go to the ring first, "o" moves the kept ones
+            rq = [(POOL.empty((step, 4)), POOL.empty(step, dtype=np.int8), POOL.empty(step, dtype=np.int16))
+                  for _ in range(ring)]
         finish = any(tr.finishes for tr in triads)
         fused = paper is None and finish
         tg, ta_ = triads
@@ -1104,7 +1096,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             # in order: what the step's ideal increments need from the ones before (the block
             # anchors); its halves go to "k1" and "k2", which may run side by side
             sl = slice(k0, k0 + m)
-            halves[k0] = qpath.parts(k0, m, integs[slot[k0]][:m], q[sl], lab[sl], turn[sl])
+            outs = [x[:m] for x in rq[slot[k0]]] if lost else (q[sl], lab[sl], turn[sl])
+            halves[k0] = qpath.parts(k0, m, integs[slot[k0]][:m], *outs)
 
         def half_step(i):
             def run(k0, m):
@@ -1114,45 +1107,62 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             return run
 
         def gyro_step(k0, m):
-            sl, integ = slice(k0, k0 + m), integs[slot[k0]][:m]
-            if fused:
-                # the triads share nothing: the gyro's errors, processes and quantiser here, the
-                # accelerometer's in their own chain
-                gyro_errors_kernel(m, dt, integ, gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay,
-                                   tau_c, rng_g, sg, dth[sl], tg.finishes, *tg.kernel_args[1:])
-                return
-            errors_kernel(m, dt, integ, gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay, tau_c, am,
-                          errors.accel_bias, rng_g, sg, rng_a, sa, dth[sl], dvo[sl])
+            integ = integs[slot[k0]]
+            inc = None
             if paper is not None:
-                dth[sl] += paper.increments(q[sl])
-            if finish:
-                _finish(tg, ta_, dth[sl], dvo[sl])
+                inc = paper.increments(rq[slot[k0]][0][:m] if lost else q[k0:k0 + m])
+            for a_, b_, o in _pieces(k0, m, drops):
+                r, rows, j = b_ - a_, slice(o, o + b_ - a_), a_ - k0
+                if fused:
+                    # the triads share nothing: the gyro's errors, processes and quantiser here,
+                    # the accelerometer's in their own chain
+                    gyro_errors_kernel(r, dt, integ[j:j + r], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state,
+                                       decay, tau_c, rng_g, sg, dth[rows], tg.finishes, *tg.kernel_args[1:])
+                    continue
+                errors_kernel(r, dt, integ[j:j + r], gm, errors.gyro_bias, errors.magnetic, g_th, tau_state, decay,
+                              tau_c, am, errors.accel_bias, rng_g, sg, rng_a, sa, dth[rows], dvo[rows])
+                if inc is not None:
+                    dth[rows] += inc[j:j + r]
+                if finish:
+                    _finish(tg, ta_, dth[rows], dvo[rows])
 
         def accel_step(k0, m):
-            sl = slice(k0, k0 + m)
-            accel_errors_kernel(m, dt, integs[slot[k0]][:m], am, errors.accel_bias, rng_a, sa, dvo[sl],
-                                ta_.finishes, *ta_.kernel_args[1:])
+            integ = integs[slot[k0]]
+            for a_, b_, o in _pieces(k0, m, drops):
+                r, j = b_ - a_, a_ - k0
+                accel_errors_kernel(r, dt, integ[j:j + r], am, errors.accel_bias, rng_a, sa, dvo[o:o + r],
+                                    ta_.finishes, *ta_.kernel_args[1:])
+
+        def encoder_step(k0, m):
+            for a_, b_, o in _pieces(k0, m, drops):
+                encoder_kernel(a_, *enc_args, encoder[o:o + b_ - a_], enc_state)
+
+        def stamp_step(k0, m):
+            for a_, b_, o in _pieces(k0, m, drops):
+                _stamps(a_, dt, timing.jitter, tstate.rng_jitter, t_stamp[o:o + b_ - a_])
+
+        def copy_step(k0, m):
+            src = rq[slot[k0]]
+            for a_, b_, o in _pieces(k0, m, drops):
+                for x, y in zip(src, (q, lab, turn)):
+                    y[o:o + b_ - a_] = x[a_ - k0:b_ - k0]
 
         chains = {"p": prepare_step, "k1": half_step(0), "k2": half_step(1), "g": gyro_step}
-        writers = ["k1", "k2", "g"]
+        readers = ["g"]
         if fused:
             chains["a"] = accel_step
-            writers.append("a")
+            readers.append("a")
+        if lost:
+            chains["o"] = copy_step
+            readers.append("o")
         # a ring slot is free again once every chain reading it is done with it
         ideal = [("k1", 0), ("k2", 0)]
-        after = {"k1": [("p", 0)], "k2": [("p", 0)], "g": ideal, "a": ideal,
-                 "p": [(w, -ring) for w in writers[2:]]}
+        after = {"k1": [("p", 0)], "k2": [("p", 0)], "p": [(c, -ring) for c in readers]}
+        after.update({c: ideal for c in readers})
         if encoder is not None:
-            chains["e"] = lambda k0, m: encoder_kernel(k0, *enc_args, encoder[k0:k0 + m], enc_state)
-            writers.append("e")
+            chains["e"] = encoder_step
         if tstate is not None:
-            chains["t"] = lambda k0, m: _timing_chunk(tstate, k0, m, t_stamp[k0:k0 + m], keep[k0:k0 + m])
-            writers.append("t")
-        compactor = None
-        if tstate is not None and timing.drop_rate > 0:
-            compactor = _Compactor([a for a in (dth, dvo, q, lab, turn, t_stamp, encoder) if a is not None], keep)
-            chains["c"] = compactor.run
-            after["c"] = [(w, 0) for w in writers]
+            chains["t"] = stamp_step
         sched = _Chains(chains, n, step, GENERAL_COST, bounds=bounds, after=after)
         side = _side_pool().submit(sched.work) if n_threads > 1 else None
         try:
@@ -1161,8 +1171,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             if side is not None:
                 side.result()
             qpath.close()
-        if tstate is not None and tstate.n_dropped:
-            kept = compactor.dst
+        if lost:
+            kept = n - len(drops)
             dth, dvo, q, lab, turn, t_stamp = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))
             if encoder is not None:
                 encoder = encoder[:kept]

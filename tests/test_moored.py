@@ -532,3 +532,37 @@ def test_moving_base_every_new_error_with_drops_same_on_one_or_two_threads():
     assert a.meta["timing"]["n_dropped"] > 3
     for k in ("dtheta", "dv", "q_ns", "label", "turn", "t_stamp"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
+@pytest.mark.parametrize("kind", ["moored", "turntable"])
+def test_general_path_lost_samples_are_the_full_runs_rows_left_out(kind):
+    """The quadrature path leaves the lost samples out as each chain writes its pieces (no row
+    moved afterwards): the kept rows of every channel are the rows of the same run without
+    losses at the stamped sample numbers, with losses at chunk edges and back to back (2 %),
+    for any chunk and thread count."""
+    from rins_cal.timing import Timing
+    from rins_cal.turntable import Turntable, TurntableBase
+
+    sc = load_scenario("jo2023").with_(rate_hz=50.0)
+    e = sc.errors.draw(sc.seed, 2)
+    e.accel_vrw, e.gyro_bi_sigma, e.gyro_bi_tau = 1e-4, 1e-8, 100.0
+    e.gyro_quantum, e.accel_quantum = 7e-6, 1e-5
+    if kind == "moored":
+        kw = dict(base=load_motion("moored-5deg-8s"))
+    else:
+        kw = dict(base=TurntableBase(mat_nb0=sc.mat_nb, amp=[2 * units.ARCSEC, 1 * units.ARCSEC, 0.0],
+                                     freq=[0.3, 0.5, 0.0]),
+                  turntable=Turntable(accel=3 * units.DEG, jerk=6 * units.DEG, encoder=True,
+                                      encoder_resolution=0.36 * units.ARCSEC, encoder_noise=0.2 * units.ARCSEC))
+    kw.update(duration=300.0, field_n=np.array([0.0, 3e-5, -4e-5]))
+    full = simulate(sc, e, timing=Timing(jitter=1e-3), **kw)
+    lossy = Timing(jitter=1e-3, drop_rate=0.02)
+    runs = [simulate(sc, e, timing=lossy, chunk=chunk, threads=th, **kw) for chunk, th in ((997, 2), (4096, 1))]
+    d = runs[0]
+    k = np.round(d.t_stamp * sc.rate_hz).astype(int) - 1          # jitter < dt/2: the sample numbers
+    n_lost = d.meta["timing"]["n_dropped"]
+    assert n_lost > 200 and len(k) == 15000 - n_lost and np.any(np.diff(k) > 2)   # some back to back
+    names = ["dtheta", "dv", "q_ns", "label", "turn", "t_stamp"] + (["encoder"] if kind == "turntable" else [])
+    for name in names:
+        assert np.array_equal(getattr(d, name), getattr(full, name)[k]), name
+        assert np.array_equal(getattr(runs[1], name), getattr(d, name)), name
