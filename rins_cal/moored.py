@@ -211,6 +211,13 @@ class MooredMotion:
         """(yaw, pitch, roll) and their derivatives, ``(order + 1, n, 3)``."""
         return np.stack([self.channels[c](t, order) for c in ("yaw", "pitch", "roll")], -1)
 
+    def attitude(self, t) -> np.ndarray:
+        """``mat_nb`` at times ``t``, ``(n, 3, 3)``: :meth:`state`'s attitude alone (the same
+        numbers, without the rates and displacements a caller of one attitude would pay for)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        ang = self.angles(t, 0)
+        return self.mean @ (_rz(ang[0, :, 0]) @ _rx(ang[0, :, 1]) @ _ry(ang[0, :, 2]))
+
     def state(self, t) -> BaseState:
         """Attitude, body rate, and the motion centre's displacement, velocity and
         acceleration at times ``t`` (exact derivatives)."""

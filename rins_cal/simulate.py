@@ -980,7 +980,8 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         mat_nb, base = base.mat_nb0, None
     general = base is not None or timeline.profile_index is not None
     if base is not None:
-        mat_nb = np.asarray(base.state(np.zeros(1)).mat_nb[0], dtype=float)
+        at0 = base.attitude(np.zeros(1)) if hasattr(base, "attitude") else base.state(np.zeros(1)).mat_nb
+        mat_nb = np.asarray(at0[0], dtype=float)
         lever = np.asarray(base.lever_b, dtype=float).reshape(3)
     else:
         lever = np.zeros(3)

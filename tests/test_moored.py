@@ -566,3 +566,12 @@ def test_general_path_lost_samples_are_the_full_runs_rows_left_out(kind):
     for name in names:
         assert np.array_equal(getattr(d, name), getattr(full, name)[k]), name
         assert np.array_equal(getattr(runs[1], name), getattr(d, name)), name
+
+
+@pytest.mark.parametrize("name", ["moored-5deg-8s", "sea-state-4"])
+def test_attitude_is_the_states_attitude(name):
+    """MooredMotion.attitude (what the simulator asks for its start attitude) gives the bits of
+    state(t).mat_nb, about the mean and without one."""
+    for mot in (load_motion(name), load_motion(name).with_mean(load_scenario("jo2023").mat_nb)):
+        t = np.linspace(0.0, 3600.0, 997)
+        assert np.array_equal(mot.attitude(t), mot.state(t).mat_nb)
