@@ -7,6 +7,7 @@ matching shape; vectors come back with a trailing axis of 3 (``(3,)`` or ``(n, 3
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 
 import numpy as np
@@ -128,10 +129,12 @@ def magnetic_field_n(lat, lon, alt, date: _dt.date | _dt.datetime, model: str = 
 _FIELD_CACHE: dict[str, list[float]] = {}
 
 
+@functools.cache
 def _ppigrf_version() -> str:
     """ppigrf's installed version, read from the name of its ``.dist-info`` folder beside
     the package (``importlib.metadata`` costs a fresh command 50-100 ms of imports and
-    scanning), else from ``importlib.metadata``."""
+    scanning), else from ``importlib.metadata``; once a process (the folder scan cost every
+    simulation that takes its field from the scenario some 0.7 ms)."""
     import importlib.util
     import os
     try:

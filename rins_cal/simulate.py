@@ -1064,6 +1064,67 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
     lab, turn = POOL.empty(n, dtype=np.int8), POOL.empty(n, dtype=np.int16)
     encoder = POOL.empty((n, 2)) if turntable is not None and turntable.encoder else None
     t_stamp = POOL.empty(n) if tstate is not None else None
+    def make_meta():
+        # the run's metadata, made while the second thread starts on the chains
+        meta = {
+            "site": {"lat": site.lat, "lon": site.lon, "alt": site.alt},
+            "date": scenario.date.isoformat(),
+            "rate_hz": scenario.rate_hz,
+            "duration": duration,
+            "scenario": scenario.name,
+            "scheme": {"name": scenario.scheme.name, "source": provenance(scenario.scheme.source),
+                       "turns": [[t.axis, t.angle, t.rate, t.stop] for t in scenario.scheme.turns],
+                       "frame": scenario.scheme.frame, "start_stop": scenario.scheme.start_stop},
+            "stop_attitudes": [np.asarray(mm).tolist() for mm in timeline.stop_mats],
+            "seed": scenario.seed,
+            "run": run,
+            "noise_stream": NOISE_STREAM,
+            "truth": {
+                "errors": errors.to_dict(),
+                "mat_nb": mat_nb.tolist(),
+                "q_ns0": mat_to_quat(mat_nb @ mat_bs0).tolist(),
+                "field_n": field_n.tolist(),
+                "g": site.g,
+                "thermal_state0": tau_start.tolist(),
+            },
+            "segments": {"t0": timeline.t0.tolist(), "duration": timeline.duration.tolist(),
+                         "axis_b": timeline.axis_b.tolist(), "rate": timeline.rate.tolist(),
+                         "kind": timeline.kind.tolist(), "turn": timeline.turn.tolist(),
+                         "label": timeline.label.tolist(), "mat_bs0": timeline.mat_bs0.tolist()},
+        }
+        if any(tr.proc.active or tr.proc.quantum > 0 for tr in triads):
+            # the realisation's start state of the processes (the rest follows from the streams)
+            meta["noise_streams"] = dict(STREAMS)
+            meta["truth"]["process_state0"] = {
+                name: {"gauss_markov": tr.gm0.tolist(), "quantiser_remainder": tr.remainder0.tolist()}
+                for name, tr in zip(("gyro", "accel"), triads)}
+            meta["truth"]["process_realisation"] = (
+                "innovations form: the outputs' exact law given the turn-on state, one normal a sample and axis "
+                "(rins_cal.processes)")
+        if field_b is not None:
+            meta["segments"]["field_b"] = np.asarray(field_b, dtype=float).tolist()
+        if turntable is not None and not turntable.ideal:
+            meta["turntable"] = turntable.to_dict()
+            if timeline.profiles:
+                meta["segments"]["profile"] = np.asarray(timeline.profile_index).tolist()
+                meta["turn_profiles"] = [{"t": p.t.tolist(), "coef": p.coef.tolist(), "duration": p.duration,
+                                          "angle": p.angle} for p in timeline.profiles]
+            if timeline.gimbal0 is not None:
+                meta["segments"]["gimbal0"] = timeline.gimbal0.tolist()
+                meta["segments"]["gimbal_axis"] = timeline.gimbal_axis.tolist()
+        if isinstance(base, MooredMotion):
+            meta["motion"] = base.to_dict()                 # what the navigator reads (rins_cal.moored.motion_from_meta)
+            meta["truth"]["frame"] = "local level (ENU) at the IMU centre"
+        if base is not None:
+            meta["base"] = base.to_dict() if hasattr(base, "to_dict") else {"kind": type(base).__name__,
+                                                                            "lever_b": lever.tolist()}
+        if tstate is not None:
+            meta["timing"] = {**timing.to_dict(), "n_nominal": n, "n_dropped": tstate.n_dropped}
+        if encoder is not None:
+            meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
+        return meta
+
+    meta = None
     if general:
         # ---- the quadrature path as chains of steps (_Chains), each step taken by whichever
         # thread is free: the ideal increments ("k": QuadraturePath.ideal, into a ring of
@@ -1167,6 +1228,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         sched = _Chains(chains, n, step, GENERAL_COST, bounds=bounds, after=after)
         side = _side_pool().submit(sched.work) if n_threads > 1 else None
         try:
+            meta = make_meta()
             sched.work(progress)
         finally:
             if side is not None:
@@ -1264,6 +1326,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             sched = _Chains(chains, n, step, CHAIN_COST)
             side = pool.submit(sched.work) if pool is not None else None
             try:
+                meta = make_meta()
                 sched.work(progress)
             finally:
                 if side is not None:
@@ -1289,62 +1352,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                 encoder = encoder[:n_out]
     if progress is not None:
         progress(n, n)
-    meta = {
-        "site": {"lat": site.lat, "lon": site.lon, "alt": site.alt},
-        "date": scenario.date.isoformat(),
-        "rate_hz": scenario.rate_hz,
-        "duration": duration,
-        "scenario": scenario.name,
-        "scheme": {"name": scenario.scheme.name, "source": provenance(scenario.scheme.source),
-                   "turns": [[t.axis, t.angle, t.rate, t.stop] for t in scenario.scheme.turns],
-                   "frame": scenario.scheme.frame, "start_stop": scenario.scheme.start_stop},
-        "stop_attitudes": [np.asarray(mm).tolist() for mm in timeline.stop_mats],
-        "seed": scenario.seed,
-        "run": run,
-        "noise_stream": NOISE_STREAM,
-        "truth": {
-            "errors": errors.to_dict(),
-            "mat_nb": mat_nb.tolist(),
-            "q_ns0": mat_to_quat(mat_nb @ mat_bs0).tolist(),
-            "field_n": field_n.tolist(),
-            "g": site.g,
-            "thermal_state0": tau_start.tolist(),
-        },
-        "segments": {"t0": timeline.t0.tolist(), "duration": timeline.duration.tolist(),
-                     "axis_b": timeline.axis_b.tolist(), "rate": timeline.rate.tolist(),
-                     "kind": timeline.kind.tolist(), "turn": timeline.turn.tolist(),
-                     "label": timeline.label.tolist(), "mat_bs0": timeline.mat_bs0.tolist()},
-    }
-    if any(tr.proc.active or tr.proc.quantum > 0 for tr in triads):
-        # the realisation's start state of the processes (the rest follows from the streams)
-        meta["noise_streams"] = dict(STREAMS)
-        meta["truth"]["process_state0"] = {
-            name: {"gauss_markov": tr.gm0.tolist(), "quantiser_remainder": tr.remainder0.tolist()}
-            for name, tr in zip(("gyro", "accel"), triads)}
-        meta["truth"]["process_realisation"] = (
-            "innovations form: the outputs' exact law given the turn-on state, one normal a sample and axis "
-            "(rins_cal.processes)")
-    if field_b is not None:
-        meta["segments"]["field_b"] = np.asarray(field_b, dtype=float).tolist()
-    if turntable is not None and not turntable.ideal:
-        meta["turntable"] = turntable.to_dict()
-        if timeline.profiles:
-            meta["segments"]["profile"] = np.asarray(timeline.profile_index).tolist()
-            meta["turn_profiles"] = [{"t": p.t.tolist(), "coef": p.coef.tolist(), "duration": p.duration,
-                                      "angle": p.angle} for p in timeline.profiles]
-        if timeline.gimbal0 is not None:
-            meta["segments"]["gimbal0"] = timeline.gimbal0.tolist()
-            meta["segments"]["gimbal_axis"] = timeline.gimbal_axis.tolist()
-    if isinstance(base, MooredMotion):
-        meta["motion"] = base.to_dict()                 # what the navigator reads (rins_cal.moored.motion_from_meta)
-        meta["truth"]["frame"] = "local level (ENU) at the IMU centre"
-    if base is not None:
-        meta["base"] = base.to_dict() if hasattr(base, "to_dict") else {"kind": type(base).__name__,
-                                                                        "lever_b": lever.tolist()}
-    t_out = None
-    if tstate is not None:
-        meta["timing"] = {**timing.to_dict(), "n_nominal": n, "n_dropped": tstate.n_dropped}
-        t_out = t_stamp
-    if encoder is not None:
-        meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
+    t_out = t_stamp if tstate is not None else None
+    if meta is None:
+        meta = make_meta()
     return ImuData(dth, dvo, q, lab, turn, scenario.rate_hz, meta, t_stamp=t_out, encoder=encoder)
