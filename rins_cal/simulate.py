@@ -880,6 +880,19 @@ def _side_pool() -> ThreadPoolExecutor:
     return pool
 
 
+def _run_chains(sched: _Chains, n_threads: int, progress, make_meta):
+    """Run ``sched``'s steps on this thread and (``n_threads`` > 1) on the calling thread's
+    worker (:func:`_side_pool`); returns ``make_meta()``, made here while the worker starts."""
+    side = _side_pool().submit(sched.work) if n_threads > 1 else None
+    try:
+        meta = make_meta()
+        sched.work(progress)
+    finally:
+        if side is not None:
+            side.result()
+    return meta
+
+
 def default_threads() -> int:
     """Threads the simulator uses by default: 2 where the machine has them (the main kernel
     and the side streams), else 1. The data do not depend on it."""
@@ -1226,13 +1239,9 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         if tstate is not None:
             chains["t"] = stamp_step
         sched = _Chains(chains, n, step, GENERAL_COST, bounds=bounds, after=after)
-        side = _side_pool().submit(sched.work) if n_threads > 1 else None
         try:
-            meta = make_meta()
-            sched.work(progress)
+            meta = _run_chains(sched, n_threads, progress, make_meta)
         finally:
-            if side is not None:
-                side.result()
             qpath.close()
         if lost:
             kept = n - len(drops)
@@ -1321,17 +1330,11 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     encoder_kernel(k0, *enc_args, encoder[rows], enc_state)
                 _close_gaps([a for a in (dvo, lab, turn, encoder) if a is not None], o0, k0, m, drops)
 
-        pool = _side_pool() if n_threads > 1 else None
         if paper is None:
-            sched = _Chains(chains, n, step, CHAIN_COST)
-            side = pool.submit(sched.work) if pool is not None else None
-            try:
-                meta = make_meta()
-                sched.work(progress)
-            finally:
-                if side is not None:
-                    side.result()
+            meta = _run_chains(_Chains(chains, n, step, CHAIN_COST), n_threads, progress, make_meta)
         else:
+            pool = _side_pool() if n_threads > 1 else None
+
             def accel_all():
                 for k0 in range(0, n, step):
                     accel_lane(k0, min(step, n - k0))
