@@ -2069,18 +2069,18 @@ class QuadraturePath:
         halves of the block Chebyshev path, :meth:`_cheb_calls`; the other paths one call)."""
         if self.plan is None:
             return [functools.partial(self.ideal, k0, m, integ, q, lab, turn)]
-        return [functools.partial(*c) for c in self._cheb_calls(k0, m, integ, q, lab, turn, 0.5, split=True)]
+        return [functools.partial(*c) for c in self._cheb_calls(k0, m, integ, q, lab, turn, split=True)]
 
-    def _cheb_calls(self, k0, m, integ, q, lab, turn, share, split=None):
-        """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at a block
-        boundary near ``share`` of them (no block evaluated twice) with a second thread (or
+    def _cheb_calls(self, k0, m, integ, q, lab, turn, split=None):
+        """The :func:`cheb_kernel` calls of samples k0 .. k0+m-1: two parts meeting at the block
+        boundary nearest after half of them (no block evaluated twice) with a second thread (or
         ``split``), else one."""
         dt, S = self.dt, self.plan[0]
         ab0 = ((k0 // S) * S) // PHASOR_BLOCK
         anchors = self.phasors.anchors_for(ab0, (k0 + m - 1) // PHASOR_BLOCK)
         parts = [(0, m)]
         if self.gpool is not None if split is None else split:
-            cut = -(-(k0 + int(m * share)) // S) * S - k0
+            cut = -(-(k0 + m // 2) // S) * S - k0
             if 0 < cut < m:
                 parts = [(0, cut), (cut, m)]
         return [(self._cheb_part, i, k0 + a, b - a, ab0, anchors if i == len(parts) - 1 else anchors.copy(),
@@ -2109,7 +2109,7 @@ class QuadraturePath:
         prof_idx, ph_start, ph_n, ph_t, ph_c, prof_dur, prof_angle = self.tabs
         halves = [(0, m)] if self.gpool is None else [(0, m // 2), (m // 2, m)]
         if self.plan is not None:
-            _halves(self.gpool, self._cheb_calls(k0, m, integ, q, lab, turn, 0.5))
+            _halves(self.gpool, self._cheb_calls(k0, m, integ, q, lab, turn))
             return
         if self.fused:
             ph = self.phasors

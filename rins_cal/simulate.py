@@ -27,9 +27,9 @@ threads is free (:class:`_Chains`), each chain's steps in order. The per-sample 
 array to a helper (each would cost atomic reference counting every sample, on arrays both
 lanes share). The quadrature path (:mod:`rins_cal.kinematics`) is chains of steps the same way:
 a step's preparation (in order), the two halves of its ideal increments (side by side), each
-triad's errors, processes and quantiser, the encoder, the time stamps and the removal of the
-lost rows, each step ready once the steps it reads are done. Every stream is drawn in order by
-one chain, so the data do not depend on the thread count or the chunk.
+triad's errors, processes and quantiser, the encoder and the time stamps, each step ready once
+the steps it reads are done, the lost samples left out as the rows are written. Every stream
+is drawn in order by one chain, so the data do not depend on the thread count or the chunk.
 """
 from __future__ import annotations
 
@@ -90,12 +90,13 @@ SCHED_STEP = 1 << 16
 #: gyro run 0.114 s, accelerometer run 0.080 s, encoder 0.045 s): the free thread takes the
 #: chain with the most work left
 CHAIN_COST = {"g": 1.0, "a": 0.7, "e": 0.4}
-#: the quadrature path's chains (:class:`_Chains`; ideal increments, gyro, accelerometer,
-#: encoder, time stamps, lost rows) relative to one another, measured one-thread at 2 h on
-#: a wobbling base with ramped turns and every new sensor error
+#: the quadrature path's chains (:class:`_Chains`; preparation, the ideal increments' halves,
+#: gyro, accelerometer, encoder, time stamps, attitudes and labels copied past lost samples)
+#: relative to one another, measured one-thread at 2 h on a wobbling base with ramped turns
+#: and every new sensor error; the preparation, short and needed by the rest, first
 GENERAL_COST = {"p": 100.0, "k1": 0.5, "k2": 0.5, "g": 1.0, "a": 0.8, "e": 0.3, "t": 0.1, "o": 0.1}
-#: the ring of ideal-increment buffers of the quadrature path: its "k" chain may run this many
-#: steps ahead of the chains that read them
+#: the ring of ideal-increment buffers of the quadrature path: its kinematics may run this
+#: many steps ahead of the chains that read them
 GENERAL_RING = 3
 
 
@@ -1137,14 +1138,16 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             meta["encoder"] = {"channels": ["outer", "inner"], "unit": "rad", "at": "end of the sample interval"}
         return meta
 
-    meta = None
+    # the lost samples, drawn up front (their own stream; the numbers TimingState.chunk_into
+    # finds chunk by chunk): each path writes the kept samples to their final rows
+    drops = tstate.losses(n) if tstate is not None and timing.drop_rate > 0 else np.zeros(0, dtype=np.int64)
     if general:
         # ---- the quadrature path as chains of steps (_Chains), each step taken by whichever
-        # thread is free: the ideal increments ("k": QuadraturePath.ideal, into a ring of
-        # GENERAL_RING buffers), the gyro's errors, processes and quantiser ("g", after "k"'s
-        # step), the accelerometer's ("a"), the encoder ("e"), the time stamps ("t") and the
-        # lost samples left out ("o" copies the step's attitudes and labels to their rows where
-        # samples are lost). Every stream is drawn in order by one chain, so the data do not
+        # thread is free: the step's preparation in order ("p"), the two halves of its ideal
+        # increments ("k1", "k2": QuadraturePath.parts, into a ring of GENERAL_RING buffers),
+        # the gyro's errors, processes and quantiser ("g", after both halves), the
+        # accelerometer's ("a"), the encoder ("e"), the time stamps ("t") and, where samples are
+        # lost, the copy of the step's attitudes and labels to their rows ("o"). Every stream is drawn in order by one chain, so the data do not
         # depend on the threads or on who ran what
         step = min(chunk, SCHED_STEP)
         bounds = QuadraturePath.chunks(n, step)
@@ -1153,9 +1156,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
         qpath = QuadraturePath(timeline, _phase_tables(timeline), base, vecs_b, mat_nb, lever, site, field_n, dt,
                                step, 1)
         slot = {k0: i % ring for i, (k0, _) in enumerate(bounds)}
-        # the lost samples, drawn up front (the numbers TimingState.chunk_into finds chunk by
-        # chunk): each writer puts a step's samples in their final rows, piece by piece (_pieces)
-        drops = tstate.losses(n) if tstate is not None and timing.drop_rate > 0 else np.zeros(0, dtype=np.int64)
+        # each writer puts a step's samples in their final rows, piece by piece (_pieces)
         lost = len(drops) > 0
         if lost:
             # the ideal attitudes and labels go to the ring first, "o" moves the kept ones
@@ -1243,23 +1244,13 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
             meta = _run_chains(sched, n_threads, progress, make_meta)
         finally:
             qpath.close()
-        if lost:
-            kept = n - len(drops)
-            dth, dvo, q, lab, turn, t_stamp = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))
-            if encoder is not None:
-                encoder = encoder[:kept]
     else:
         # ---- the closed form: two lanes that share nothing, so they run side by side without
         # waiting for each other: the gyro lane (ideal angle increments, attitude, the gyro's
         # noise, processes, quantiser, the time stamps) on the main thread, the accelerometer lane
         # (ideal velocity increments, labels, the accelerometer's noise, processes, quantiser,
         # the encoder) on the second. Each stream is drawn in order by one lane, the lost samples
-        # are drawn up front (their own stream), so the data do not depend on the threads
-        drops = np.zeros(0, dtype=np.int64)
-        if tstate is not None and timing.drop_rate > 0:
-            drops = tstate.losses(n)
-        n_out = n - len(drops)
-        lost = n_out < n
+        # up front, so the data do not depend on the threads
         # each lane writes a step's samples k0 .. k0+m-1 from row o0 = k0 - (losses before k0) and
         # closes the step's gaps; the rows beyond are the next steps' (one lane writes each array)
         step = min(chunk, LANE_STEP)
@@ -1340,6 +1331,7 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     accel_lane(k0, min(step, n - k0))
 
             side = pool.submit(accel_all) if pool is not None else None
+            meta = make_meta()
             for k0 in range(0, n, step):
                 m = min(step, n - k0)
                 gyro_lane(k0, m)
@@ -1349,13 +1341,12 @@ def simulate(scenario: Scenario, errors: SensorErrors | None = None, *, run: int
                     progress(k0, n)
             if side is not None:
                 side.result()
-        if lost:
-            dth, dvo, q, lab, turn, t_stamp = (a[:n_out] for a in (dth, dvo, q, lab, turn, t_stamp))
-            if encoder is not None:
-                encoder = encoder[:n_out]
+    if len(drops):
+        kept = n - len(drops)
+        dth, dvo, q, lab, turn, t_stamp = (a[:kept] for a in (dth, dvo, q, lab, turn, t_stamp))
+        if encoder is not None:
+            encoder = encoder[:kept]
     if progress is not None:
         progress(n, n)
     t_out = t_stamp if tstate is not None else None
-    if meta is None:
-        meta = make_meta()
     return ImuData(dth, dvo, q, lab, turn, scenario.rate_hz, meta, t_stamp=t_out, encoder=encoder)
