@@ -36,6 +36,7 @@ import json
 import math
 import struct
 import sys
+import tokenize
 import zipfile
 import zlib
 from importlib import resources
@@ -47,6 +48,10 @@ from .config import InputError
 from .caches import cache_dir
 from .outputs import atomic_write, check_outputs
 from .imudata import ImuData
+
+#: what numpy and zipfile raise on a damaged archive or member header (numpy parses the .npy
+#: header with ``ast.literal_eval``, so a corrupt header is a SyntaxError or a tokenize.TokenError)
+_DAMAGED = (zipfile.BadZipFile, EOFError, OSError, ValueError, SyntaxError, tokenize.TokenError)
 
 __all__ = ["FORMAT", "VERSION", "write_dataset", "read_dataset", "iter_chunks", "check_ahead", "content_id", "DatasetError",
            "load_schema", "validate_meta", "render_schema_markdown"]
@@ -434,7 +439,7 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
             meta = json.loads(text.decode("utf-8") if isinstance(text, bytes) else str(text))
     except DatasetError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+    except (*_DAMAGED, KeyError, json.JSONDecodeError) as exc:
         raise DatasetError(f"the file is truncated or corrupt, or not a dataset ({type(exc).__name__}: {exc})",
                            source=path, fix="copy or regenerate the file; a partial file is never read") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
@@ -487,7 +492,7 @@ def read_dataset(path: str | Path, *, members=None, mmap: bool = False, verify: 
                 check.result()                         # a corrupt member is the error reported
             for k in mapped:
                 arrays[k]._rins_verified = True       # CRC and finiteness: checks need not look again
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+    except _DAMAGED as exc:
         raise DatasetError(f"the file is truncated or corrupt ({type(exc).__name__}: {exc})", source=path,
                            fix="copy or regenerate the file; a partial file is never read") from None
     for k in load:

@@ -213,7 +213,7 @@ def load_mapping(path) -> Mapping:
                 raise InputError("required key is missing", source=path, key=f"{name}.{k}",
                                  fix=f"add {k} = ... ({MAPPING_KEYS[name][k]})")
         q = tab["quantity"]
-        if q not in dims:
+        if not (isinstance(q, str) and q in dims):
             raise InputError(f"quantity {q!r} is neither 'increment' nor 'rate'", source=path, key=f"{name}.quantity",
                              fix=f"{_hint(str(q), dims)}use increment or rate")
         f = _unit_factor(tab["unit"], dims[q], path, f"{name}.unit")

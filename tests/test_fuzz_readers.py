@@ -398,3 +398,69 @@ def test_toml_writer_round_trips():
         with open(p, "rb") as fh:
             doc = tomllib.load(fh)
         assert tomllib.loads(toml_text(doc)) == doc
+
+
+# ------------------------------------------------------------- what the long fuzz found
+# Each input below made a reader raise something other than InputError (a traceback for the
+# user) until the reader checked it; `pytest -m slow` found them. Through the commands: exit 2,
+# the file and key named, no traceback.
+
+def _rezip(src: Path, dst: Path, edit) -> None:
+    """``src`` copied to ``dst`` with member ``name``'s bytes replaced by ``edit(name, data)``."""
+    import zipfile
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w") as zo:
+        for info in zi.infolist():
+            zo.writestr(info.filename, edit(info.filename, zi.read(info.filename)))
+
+
+def test_a_member_with_a_garbled_npy_header_is_a_damaged_dataset(tmp_path, capsys):
+    # numpy parses the .npy header with ast.literal_eval: a garbled one is a SyntaxError or
+    # (an unclosed bracket) a tokenize.TokenError, neither of them a ValueError
+    from rins_cal.cli import main
+    from rins_cal.dataset import DatasetError, read_dataset
+    src = _dataset_seed()[0]
+    for bad in (b"'shape': )", b"'shape': (("):
+        p = tmp_path / "bad.npz"
+        _rezip(src, p, lambda n, d: d.replace(b"'shape': (", bad, 1) if n == "dtheta.npy" else d)
+        with pytest.raises(DatasetError, match="corrupt"):
+            read_dataset(p)
+        assert main(["navigate", str(p), "-o", str(tmp_path / "e.csv"), "--force"]) == 2
+        err = capsys.readouterr().err
+        assert "bad.npz" in err and "Traceback" not in err
+
+
+def test_a_mapping_quantity_that_is_not_a_string_names_the_key(tmp_path, capsys):
+    from rins_cal.cli import main
+    text = (ROOT / "datasets" / "example-mapping.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('quantity = "rate"', "quantity = []", 1))
+    assert main(["import", str(ROOT / "datasets" / "example-log.csv"), "--mapping", str(bad),
+                 "-o", str(tmp_path / "log.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "gyro.quantity" in err and "Traceback" not in err
+
+
+def test_a_calibration_whose_basis_is_degenerate_is_refused(shipped_calibration, tmp_path, capsys):
+    # a zeroed direction made residual_covariance's completion to a basis non-square (LinAlgError)
+    from rins_cal.cli import main
+    doc = json.loads(Path(shipped_calibration).read_text())
+    doc["basis"]["estimated"][0] = [0.0] * len(doc["basis"]["estimated"][0])
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    assert main(["budget", "--calibration", str(bad), "--scheduler", "sync", "--runs", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.json" in err and "basis" in err and "Traceback" not in err
+
+
+def test_a_damaged_design_cache_file_is_computed_again(tmp_path, monkeypatch):
+    from rins_cal.fit import design as D
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(D, "_MOMENTS", {})
+    first = D.mission_moments(hours=1.0)
+    (f,) = (tmp_path / "rins-cal" / "design").glob("moments-*.npz")
+    for damage in (b"not a zip", f.read_bytes()[:100]):
+        f.write_bytes(damage)
+        D._MOMENTS.clear()
+        again = D.mission_moments(hours=1.0)
+        assert np.array_equal(again.M, first.M) and np.array_equal(again.M_ell, first.M_ell)
+        assert D._cached_moments(f, "x", 1.0) is not None       # and the file was written again

@@ -278,12 +278,30 @@ def calibration_from_doc(doc: dict, source=None) -> Calibration:
         joint = np.array(doc["joint"]["covariance"], dtype=float)
         cov = np.array(doc["covariance"], dtype=float).reshape(p, p)
         tt = doc["thermal_tau"]
+        _check_basis(E, N, source)
         return Calibration(names, est, cov, E, N, nprior, joint, float(tt["value"]), float(tt["sigma"]),
                            bool(tt["estimated"]), np.array(doc["base"]["mat_nb"], dtype=float),
                            doc.get("attitude_bias", []), doc)
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"the calibration file is incomplete or damaged ({type(exc).__name__}: {exc})",
                          source=source, fix="refit the dataset") from None
+
+
+
+def _check_basis(E: np.ndarray, N: np.ndarray, source) -> None:
+    """The estimated and nuisance directions of a calibration file must be independent
+    (``rins-cal fit`` writes them orthonormal): the residual covariance completes them to
+    a basis of the 45 parameters, which dependent or zero columns do not allow."""
+    EN = np.hstack([E, N])
+    if not np.all(np.isfinite(EN)):
+        raise InputError("the parameter basis contains NaN or infinite values", source=source, key="basis",
+                         fix="refit the dataset")
+    s = np.linalg.svd(EN, compute_uv=False) if EN.size else np.ones(1)
+    if s[0] == 0 or s[-1] < 1e-8 * s[0]:
+        raise InputError(f"the parameter basis is degenerate (its {EN.shape[1]} estimated and nuisance directions "
+                         f"span only {int(np.sum(s > 1e-8 * s[0]))}: a column is zero or repeats another)",
+                         source=source, key="basis.estimated",
+                         fix="refit the dataset; rins-cal fit writes orthonormal directions")
 
 
 def file_sha256(path, chunk: int = 1 << 22) -> str:

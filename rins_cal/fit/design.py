@@ -51,8 +51,8 @@ from ..procedure import Move, Procedure, Stop, format_attitude
 from ..rotation import AXES, axis_rotation, skew
 from ..scenario import load_scenario
 from ..scheme import _snap, load_scheme
-from ..sensors import (CATHODE_LAYOUTS, PARAM_BLOCKS, SensorErrors, prior_covariance, repeatability_covariance,
-                       to_vector)
+from ..sensors import (CATHODE_LAYOUTS, N_PARAMS, PARAM_BLOCKS, SensorErrors, prior_covariance,
+                       repeatability_covariance, to_vector)
 from .design_info import N_COL, SiteDesign, coordinates, segment_functions
 from .estimate import DEFAULT_MAGNITUDE, SCHEME_TABLE, FitOptions, _nonsingular_prior, bias_map
 from .terms import build_basis, parse_model
@@ -277,6 +277,21 @@ class MissionMoments:
 _MOMENTS: dict = {}
 
 
+def _cached_moments(f, scheme: str, hours: float) -> MissionMoments | None:
+    """The moments kept in cache file ``f``, or None when it is damaged (then they are
+    computed again and the file rewritten: a cache entry is never trusted blindly)."""
+    try:
+        with np.load(f, allow_pickle=False) as z:
+            M, M_ell, white = np.array(z["M"], float), np.array(z["M_ell"], float), float(z["white"])
+    except Exception:  # noqa: BLE001 - any damage (truncated zip, bad header, missing member) means recompute
+        return None
+    n_th = PARAM_BLOCKS["thermal"].stop - PARAM_BLOCKS["thermal"].start
+    if (M.shape != (N_PARAMS, N_PARAMS) or M_ell.shape != (n_th, n_th) or not np.all(np.isfinite(M))
+            or not np.all(np.isfinite(M_ell)) or not (math.isfinite(white) and white >= 0)):
+        return None
+    return MissionMoments(M, M_ell, white, scheme, hours)
+
+
 def mission_moments(scenario=None, scheme: str | None = None, hours: float = 100.0, progress=None) -> MissionMoments:
     """``M``, ``M_l`` and the white-noise mean square of the budget engine for the mission
     (scheme, site and error table of ``scenario``), cached in memory and on disk under
@@ -299,10 +314,10 @@ def mission_moments(scenario=None, scheme: str | None = None, hours: float = 100
     cache = cache_dir() / "design"
     f = cache / f"moments-{key[:24]}.npz"
     if f.exists():
-        z = np.load(f)
-        mm = MissionMoments(z["M"], z["M_ell"], float(z["white"]), sc.scheme.name, hours)
-        _MOMENTS[key] = mm
-        return mm
+        mm = _cached_moments(f, sc.scheme.name, hours)
+        if mm is not None:
+            _MOMENTS[key] = mm
+            return mm
     eng = engine_for(sc)
     tau = table.thermal_tau
     if progress:
