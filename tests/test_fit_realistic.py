@@ -113,3 +113,45 @@ def test_segmentation_matches_the_procedure_and_refuses_a_mismatch(ideal):
     meta["procedure"] = {**meta["procedure"], "steps": steps}
     with pytest.raises(InputError, match="wrong axis"):
         segmentation(replace(ideal, meta=meta))
+
+
+# ---------------------------------------------------------------- the turn path's error
+def test_end_slopes_are_exact_for_a_full_rate_start_and_uncertain_for_a_ramp():
+    from rins_cal.fit.path import _slopes
+    t = np.arange(8.0)
+    w = math.radians(6.0)
+    m, v = _slopes(t, w * t)                       # a turn at full rate from its first instant
+    assert np.allclose(m, w, rtol=0, atol=1e-15) and np.all(v < 1e-30)
+    # a 1 s ramp at 6 deg/s^2 inside the first sample, then 6 deg/s: the slope at the start (0)
+    # and at the end of the ramp (6 deg/s) lie within the ranges whose variance is reported
+    y = np.where(t < 1, 0.5 * w * t ** 2, w * (t - 0.5))
+    m, v = _slopes(t, y)
+    half = np.sqrt(3 * v)
+    assert abs(m[0] - 0.0) <= half[0] + 1e-15 and abs(m[1] - w) <= half[1] + 1e-15
+    assert half[0] > 0 and half[1] > 0 and np.all(half[3:-1] < 1e-15)
+
+
+def test_noise_free_accelerometer_turn_blocks_are_not_rejected(shipped_calibration):
+    """The shipped dataset (the paper's idealised table: no accelerometer noise, so its noise is
+    the floor): the gyros' noise in the measured turn paths moves the accelerometer sums of the
+    horizontal-axis turns by 20 x that floor; counted in their covariance, no block is
+    down-weighted (before: 2 of them, flagged as spikes)."""
+    import json
+    doc = json.loads(Path(shipped_calibration).read_text())
+    assert doc["consistency"]["rejected"] == []
+    assert not any("robust" in w for w in doc["consistency"]["warnings"])
+
+
+def test_ramps_inside_one_sample_keep_the_accelerometer_turn_blocks_consistent():
+    """1 Hz data of 6 deg/s turns with 1 s ramps: the data do not say how the rate changed
+    within the sample that holds a ramp; the slopes' uncertainty in the accelerometer turn
+    blocks' covariance keeps them within their range (before: the first and last blocks of every
+    horizontal-axis turn at 70-100 sigma, rejected)."""
+    from rins_cal.fit.validate import realistic_dataset, realistic_options, realistic_scenario
+    scn = realistic_scenario(1.0, ramps=True, timing=False).with_(seed=31)
+    d, _ = realistic_dataset(scn, load_procedure("dwell-zyy-coil"), 0, wobble=False, field_n=scn.field_n())
+    res = fit(d, "default", prior=scn.errors, options=realistic_options(False, "gm"))
+    c = res.consistency
+    assert [r for r in c["rejected"] if r["sensor"] == "accel"] == []
+    g = c["groups"]["accel_turns"]
+    assert g["ok"], g

@@ -218,7 +218,10 @@ class _Problem:
         if getattr(st, "path_extra", None) is not None:
             var_g = var_g + st.path_extra            # the encoder's noise in a turn's path
         self.wg = 1.0 / np.sqrt(var_g)
-        self.wa = 1.0 / (st.sigma_accel[None, :] * np.sqrt(st.count)[:, None])
+        var_a = st.sigma_accel[None, :] ** 2 * st.count[:, None]
+        if getattr(st, "path_extra_accel", None) is not None:
+            var_a = var_a + st.path_extra_accel      # the turn path's angle error, seen through gravity
+        self.wa = 1.0 / np.sqrt(var_a)
         self.groups = [np.flatnonzero(st.seg == s) for s in np.unique(st.seg)]
         self._gcache = self._gjac = self._acache = self._ajac = None
         self.states = ProcessStates.build(st, table, options)

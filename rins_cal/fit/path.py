@@ -15,10 +15,10 @@ replaced here by a chain of constant-rate pieces that follows the measured angle
 2. scaled so that it reaches ``A`` exactly at the segment end (the scale factor error of
    the gyro, the encoder's offset and sign drop out: the stops are the attitudes the table
    gives) and starts at 0 at the segment start;
-3. interpolated between the sample ends by a cubic Hermite (Catmull-Rom) curve, evaluated
-   at ``SUBDIVIDE`` points per sample, and simplified (Douglas-Peucker) to the fewest
-   vertices that stay within ``tolerance`` of it (a coasting phase becomes one piece, a
-   ramp many).
+3. interpolated between the sample ends by a cubic Hermite curve (Catmull-Rom inside, the
+   three-point one-sided slope at the two ends, :func:`_slopes`), evaluated at ``SUBDIVIDE``
+   points per sample, and simplified (Douglas-Peucker) to the fewest vertices that stay
+   within ``tolerance`` of it (a coasting phase becomes one piece, a ramp many).
 
 What this costs the gyro turn blocks: a path read from the gyros themselves predicts the
 along-axis sum of every block inside a turn from that block's own data, so only the whole
@@ -29,11 +29,15 @@ independent of the gyros but carries the encoder's noise, which the gyro turn bl
 extra variance along the turn axis (the encoder's scatter in the stops).
 
 The result is a :class:`~rins_cal.fit.stats.Segments` table whose turns are those pieces;
-``parent`` maps each piece back to the segment it came from. The angle measured by the
-gyro carries its noise and quantisation (an arcsec or less); the block model therefore
-sees the path to that level, which the accelerometer turn blocks tolerate (a path error
-of 1 arcsec over a 10 s block moves the specific-force sum by 5e-5 m/s, a tenth of the
-noise of a navigation-grade accelerometer over the block).
+``parent`` maps each piece back to the segment it came from. The path is known to the
+level of what it was read from (the gyros' noise summed, the encoder's noise, the
+simplification's tolerance) and, between the sample ends, only as well as the slopes there
+(a ramp that falls inside one sample has no shape in the data). Through gravity an angle
+error about a horizontal axis moves the accelerometer sums: 1 arcsec over a 10 s block is
+5e-4 m/s, as much as the noise of a 20 ug/sqrt(Hz) accelerometer over the block, so the
+accelerometer turn blocks carry that error in their covariance
+(:func:`rins_cal.fit.stats._path_accel_variance`, from the nodes' slope variances this
+module returns and the gyro or encoder noise).
 """
 from __future__ import annotations
 
@@ -71,16 +75,38 @@ def turn_angles(segs) -> np.ndarray:
     return out
 
 
-def _hermite(t, y, m):
-    """Catmull-Rom through (t, y) with ``m`` points per interval; returns the dense (t, y)."""
+def _slopes(t, y):
+    """The slopes of the interpolating curve at the nodes (t, y), and the variance of their
+    error. Inside: Catmull-Rom, the centred difference. At the two ends: the one-sided
+    three-point difference (the slope at the end of the quadratic through the first three
+    nodes), which is exact for a turn that starts at full rate and halves the error of the
+    two-point one for a turn that ramps up inside the first sample (at 1 Hz a 6 deg/s^2
+    ramp lasts one sample). Either way the data do not say how the rate changed within a
+    sample: the slope at a node lies between the rates of the two intervals beside it
+    (inside), or between the two-point rate and what the quadratic adds (at the ends); the
+    error is taken as uniform over that range, its variance a third of the half-width
+    squared. A constant-rate stretch has no width, a ramp's edges have."""
     n = len(t)
     if n < 3:
-        slopes = np.full(n, (y[-1] - y[0]) / max(t[-1] - t[0], 1e-300))
-    else:
-        slopes = np.empty(n)
-        slopes[1:-1] = (y[2:] - y[:-2]) / (t[2:] - t[:-2])
-        slopes[0] = (y[1] - y[0]) / (t[1] - t[0])
-        slopes[-1] = (y[-1] - y[-2]) / (t[-1] - t[-2])
+        return np.full(n, (y[-1] - y[0]) / max(t[-1] - t[0], 1e-300)), np.zeros(n)
+    h = np.diff(t)
+    r = np.diff(y) / h                              # the mean rate of each interval
+    slopes = np.empty(n)
+    half = np.empty(n)
+    slopes[1:-1] = (y[2:] - y[:-2]) / (t[2:] - t[:-2])
+    half[1:-1] = 0.5 * np.abs(r[1:] - r[:-1])
+    c0 = h[0] * (r[1] - r[0]) / (h[0] + h[1])
+    c1 = h[-1] * (r[-1] - r[-2]) / (h[-1] + h[-2])
+    slopes[0], half[0] = r[0] - c0, abs(c0)
+    slopes[-1], half[-1] = r[-1] + c1, abs(c1)
+    return slopes, half ** 2 / 3.0
+
+
+def _hermite(t, y, m, slopes=None):
+    """The cubic Hermite curve through (t, y) with the slopes of :func:`_slopes`, at ``m``
+    points per interval; returns the dense (t, y)."""
+    if slopes is None:
+        slopes = _slopes(t, y)[0]
     s = np.arange(m) / m
     h = np.diff(t)[:, None]
     h00 = 2 * s ** 3 - 3 * s ** 2 + 1
@@ -153,11 +179,13 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
     path (see the module docstring). ``t_end`` (n,) end time of each sample (nominal clock),
     ``w_b`` the Earth rate in the base frame; ``t_start``: ``t_end - dt`` where the caller has it.
     Returns (Segments, parent (m',), angles (m,),
-    the source of each turn's path: "encoder", "gyro" or "constant rate")."""
+    the source of each turn's path: "encoder", "gyro" or "constant rate", and per segment
+    None or the path's nodes (t, angle, variance of the slope error there, :func:`_slopes`))."""
     from .stats import Segments
     angles = turn_angles(segs)
     cols = {k: [] for k in ("t0", "duration", "kind", "axis_b", "rate", "mat_bs0", "label", "field_b", "parent")}
     sources = [""] * len(segs)
+    nodes = [None] * len(segs)
 
     def add(t0, d, kind, axis, rate, mat, label, fld, parent):
         for k, v in zip(cols, (t0, d, kind, axis, rate, mat, label, fld, parent)):
@@ -183,7 +211,9 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
                 tt = np.concatenate([[ta], te[inside], [tb]])
                 yy = np.concatenate([[0.0], ang[inside] * (A / total), [A]])
                 sources[i] = src
-                tt, yy = _hermite(tt, yy, SUBDIVIDE)
+                m, v = _slopes(tt, yy)
+                nodes[i] = (tt, yy, v)
+                tt, yy = _hermite(tt, yy, SUBDIVIDE, m)
                 keep = _simplify(tt, yy, tolerance)
                 tt, yy = tt[keep], yy[keep]
         a = segs.axis_b[i]
@@ -195,4 +225,4 @@ def turn_paths(segs, t_end: np.ndarray, dt: float, dtheta: np.ndarray, w_b: np.n
                    np.array(cols["kind"], dtype=np.int64), np.array(cols["axis_b"], dtype=float).reshape(-1, 3),
                    np.array(cols["rate"], dtype=float), np.array(cols["mat_bs0"], dtype=float).reshape(-1, 3, 3),
                    np.array(cols["label"], dtype=np.int64), np.array(cols["field_b"], dtype=float).reshape(-1, 3))
-    return out, np.array(cols["parent"], dtype=np.int64), angles, sources
+    return out, np.array(cols["parent"], dtype=np.int64), angles, sources, nodes

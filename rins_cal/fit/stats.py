@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import InputError
+from ..rotation import axis_rotation
 
 __all__ = ["Segments", "BlockStats", "reduce_dataset", "segments_from_meta", "NOISE_FLOOR"]
 
@@ -254,11 +255,12 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
         sa, (var_a, rq_a, fit_a) = accel.result()
     sig_g = np.maximum(np.sqrt(var_g), NOISE_FLOOR[0] * math.sqrt(dt))
     sig_a = np.maximum(np.sqrt(var_a), NOISE_FLOOR[1] * math.sqrt(dt))
-    path, parent, angles, sources = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"], t_start)
+    path, parent, angles, sources, nodes = _turn_paths(data, segs, t_end, k_nom, fit_g["quantum"], t_start)
     st = BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
                     rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
     st.path_source = sources
     st.path_edges, st.path_extra = _path_edges(st, sources, data, ranges)
+    st.path_extra_accel = _path_accel_variance(st, sources, nodes, _path_tolerance(fit_g["quantum"]))
     return st
 
 
@@ -276,6 +278,7 @@ def _path_edges(st, sources, data, ranges):
     if enc is not None and ranges:
         e = np.unwrap(np.asarray(enc, dtype=float), axis=0)
         var_e = np.mean([np.var(e[a:b], axis=0) for a, b in ranges], axis=0)       # (2,) in the stops
+    st.encoder_var = var_e
     for i in np.flatnonzero(segs.kind == 1):
         if not sources or sources[i] not in ("gyro", "encoder"):
             continue
@@ -293,17 +296,107 @@ def _path_edges(st, sources, data, ranges):
     return n_edge, extra
 
 
+def _path_accel_variance(st, sources, nodes, tolerance: float) -> np.ndarray:
+    """The variance (B, 3) that the error of the measured turn paths (:mod:`rins_cal.fit.path`)
+    adds to the accelerometer block sums.
+
+    An angle error ``e(t)`` about the turn axis ``a`` (fixed in the IMU) turns the specific
+    force at rest ``f`` (gravity) by ``e (a x f)``; in the IMU frame that direction ``d(t)``
+    rotates with the turn, so a block's sum moves by the integral of ``e(t) d(t)`` over its
+    part of the turn. Two errors are counted, first order, independent:
+
+    * **within the samples**: the data give the angle at the sample ends only, so the curve
+      between them follows the slopes of :func:`rins_cal.fit.path._slopes`, each with an
+      error of known variance (zero along a constant rate, a ramp's share at its edges: a
+      1 s ramp at 1 Hz moved the first and last blocks of a horizontal-axis turn by 0.04 m/s
+      before the end slopes had three points, 70 sigma of a 20 ug/sqrt(Hz) accelerometer).
+      A slope error ``dm`` at a node changes the integral of the angle over the interval after
+      it by ``h^2 dm / 12`` and over the one before by ``-h^2 dm / 12``;
+    * **of the angle itself**, slowly varying: read from the gyros, their white noise summed
+      and pinned to the turn's angle at both ends (a Brownian bridge: mean square
+      ``sigma_rate^2 t (D - t) / D`` at ``t`` s into a turn of ``D`` s, ``sigma_rate^2 D / 6``
+      on average); read from an encoder, the encoder's
+      scatter in the stops; plus ``tolerance^2 / 3`` of the simplified curve. 0.001 deg/sqrt(h)
+      of ARW is 0.13 arcsec rms over a 30 s turn, 6e-5 m/s in a 10 s block: a tenth of a
+      navigation-grade accelerometer's noise over the block, but 20 times the noise floor of a
+      noise-free one (the paper's idealised table), whose turn blocks the robust loss rejected
+      as spikes without it."""
+    from .. import earth
+    B = len(st.start)
+    out = np.zeros((B, 3))
+    segs = st.segments
+    site = st.meta.get("site") or {}
+    mat_nb = np.array(st.meta.get("base_nominal", np.eye(3)), dtype=float)
+    f_b = mat_nb.T @ np.array([0.0, 0.0, earth.gravity(float(site.get("lat", 0.0)), float(site.get("alt", 0.0)))])
+    var_rate = st.sigma_gyro ** 2 / st.dt                     # (3,) white rate noise, rad^2/s
+    var_e = getattr(st, "encoder_var", None)
+    edges = np.append(st.t_lo, st.t_hi[-1]) if B else np.zeros(1)
+    for i in np.flatnonzero(segs.kind == 1):
+        if not sources or sources[i] not in ("gyro", "encoder") or nodes[i] is None:
+            continue
+        t, y, v = nodes[i]
+        a_b = segs.axis_b[i]
+        a_s = segs.mat_bs0[i].T @ a_b
+        h = np.diff(t)
+        mid = 0.5 * (y[1:] + y[:-1])
+        # d of each interval, in the IMU frame at the interval's middle angle
+        ab_f = np.cross(a_b, f_b)
+        d = np.stack([(axis_rotation(a_b, float(m)) @ segs.mat_bs0[i]).T @ ab_f for m in mid])
+        blk = np.clip(np.searchsorted(edges, 0.5 * (t[1:] + t[:-1]), side="right") - 1, 0, B - 1)
+        # within the samples: node j's slope error, through the interval after it and the one before
+        w = d * (h ** 2 / 12.0)[:, None]                       # (k, 3) per unit slope error
+        after = np.zeros((len(t), 3))
+        before = np.zeros((len(t), 3))
+        after[:-1] = w
+        before[1:] = -w
+        b_after = np.append(blk, -1)
+        b_before = np.insert(blk, 0, -1)
+        same = b_after == b_before
+        both = (after + before) ** 2 * v[:, None]
+        np.add.at(out, b_after[same], both[same])
+        for side, bb in ((after, b_after), (before, b_before)):
+            sel = ~same & (bb >= 0)
+            np.add.at(out, bb[sel], side[sel] ** 2 * v[sel, None])
+        # the angle itself, through the integral of d over the block
+        c = d * h[:, None]                                      # (k, 3) the block sum per unit angle error
+        D = float(t[-1] - t[0])
+        q = float(a_s ** 2 @ var_rate) if sources[i] == "gyro" else 0.0
+        e_enc = float(np.max(var_e)) if (sources[i] == "encoder" and var_e is not None) else 0.0
+        for r0, r1 in _runs(blk):
+            b_, C = int(blk[r0]), c[r0:r1]
+            tail = np.cumsum(C[::-1], axis=0)[::-1]             # sum of c from each interval to the block end
+            t0 = float(t[r0]) - float(t[0])
+            # gyro: a random walk pinned at both ends, its variance at the block start times the
+            # whole sum, and each increment inside the block (variance q h) through what follows
+            out[b_] += q * t0 * (D - t0) / D * tail[0] ** 2 + q * (h[r0:r1, None] * tail ** 2).sum(axis=0)
+            out[b_] += e_enc * (C ** 2).sum(axis=0)           # encoder: its noise, sample by sample
+            out[b_] += tolerance ** 2 / 3.0 * tail[0] ** 2    # the simplified curve: taken as a constant
+    return out
+
+
+def _runs(x: np.ndarray):
+    """(start, stop) of each run of equal values in ``x``."""
+    cut = np.flatnonzero(np.diff(x)) + 1
+    return zip(np.concatenate([[0], cut]), np.concatenate([cut, [len(x)]]))
+
+
+def _path_tolerance(quantum) -> float:
+    """The tolerance of the simplified turn paths, rad: the base one plus the gyro quantum."""
+    from .path import PATH_TOLERANCE
+    return PATH_TOLERANCE + float(np.max(quantum))
+
+
 def _turn_paths(data, segs, t_end, k_nom, quantum, t_start=None):
     """The turns along their measured paths (:mod:`rins_cal.fit.path`)."""
     from .. import earth
-    from .path import PATH_TOLERANCE, turn_paths
+    from .path import turn_paths
     if not np.any(segs.kind == 1):
-        return None, None, np.zeros(len(segs)), []
+        return None, None, np.zeros(len(segs)), [], []
     site = data.meta.get("site") or {}
     w_n = earth.earth_rate_n(float(site.get("lat", 0.0)))
     mat_nb = np.array(data.meta.get("base_nominal", np.eye(3)), dtype=float)
     return turn_paths(segs, t_end, data.dt, data.dtheta, mat_nb.T @ w_n, encoder=getattr(data, "encoder", None),
-                      k_nominal=k_nom, tolerance=PATH_TOLERANCE + float(np.max(quantum)), t_start=t_start)
+                      k_nominal=k_nom, tolerance=_path_tolerance(quantum), t_start=t_start)
 
 
 #: sums of this many samples are compared (at most ``MAX_NOISE_SPAN`` seconds long)
