@@ -155,3 +155,42 @@ def test_ramps_inside_one_sample_keep_the_accelerometer_turn_blocks_consistent()
     assert [r for r in c["rejected"] if r["sensor"] == "accel"] == []
     g = c["groups"]["accel_turns"]
     assert g["ok"], g
+
+
+# ---------------------------------------------------------------- the wobble within a block
+def test_wobble_within_a_block_matches_a_monte_carlo_of_the_gauss_markov_tilt():
+    """The trapezoid rule's error on a Gauss-Markov tilt (what the wobble states at the block
+    edges leave in the accelerometer sums), closed form against 4000 simulated paths."""
+    from types import SimpleNamespace
+    from rins_cal.fit.estimate import wobble_within_blocks
+    sigma, tau, T, h = 1.0, 600.0, 300.0, 0.5
+    rng = np.random.default_rng(11)
+    n, m = 4000, int(T / h)
+    phi = math.exp(-h / tau)
+    x = np.empty((n, m + 1))
+    x[:, 0] = rng.normal(0, sigma, n)
+    for k in range(m):
+        x[:, k + 1] = phi * x[:, k] + sigma * math.sqrt(1 - phi * phi) * rng.normal(size=n)
+    integral = h * (x[:, :-1] + x[:, 1:]).sum(axis=1) / 2      # fine steps: the true integral to 1e-4
+    err = integral - T * (x[:, 0] + x[:, -1]) / 2
+    segs = SimpleNamespace(mat_bs0=np.eye(3)[None])
+    st = SimpleNamespace(t_lo=np.array([0.0]), t_hi=np.array([T]), meta={"site": {"lat": 0.0}}, segments=segs,
+                         seg=np.array([0]))
+    v = wobble_within_blocks(st, sigma, tau)[0]
+    from rins_cal import earth
+    g = earth.gravity(0.0)
+    assert v[2] == 0.0 and v[0] == pytest.approx(v[1])         # a level IMU: the vertical axis sees no tilt
+    # the sample variance of 4000 draws scatters by sqrt(2 / 4000) = 2.2 %
+    assert v[0] / g ** 2 == pytest.approx(np.var(err), rel=0.08)
+
+
+def test_wobble_states_leave_the_accelerometer_stops_within_their_range():
+    """1 Hz data on the wobbling base (1 arcsec, 10 min), fitted with the wobble states: the
+    accelerometer-stop chi2 is within its range (before: 355 against [181, 314] on this run)."""
+    from rins_cal.fit.validate import realistic_dataset, realistic_options, realistic_scenario
+    scn = realistic_scenario(1.0, ramps=True, timing=True).with_(seed=31)
+    d, _ = realistic_dataset(scn, load_procedure("dwell-zyy-coil"), 1, wobble=True, field_n=scn.field_n())
+    res = fit(d, "default", prior=scn.errors, options=realistic_options(True, "gm"))
+    g = res.consistency["groups"]["accel_stops"]
+    assert g["ok"], g
+    assert res.consistency["warnings"] == []

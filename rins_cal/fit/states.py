@@ -20,8 +20,10 @@ coordinates of the fit.
   blocks share an edge: modelled exactly, not as extra white noise.
 * **Base wobble** (``T(k)`` at the block edges, rotation of the base about E, N, U, the same
   right perturbation as the base attitude ``R0``): Gauss-Markov between edges. The
-  accelerometers see the tilt through the mean of the two edges (``dF / d delta``), the
-  gyros see its rate: the block sum gets ``mean(mat_sb) (delta_(k+1) - delta_k)``.
+  accelerometers see the tilt through the mean of the two edges (``dF / d delta``; the error
+  of that trapezoid rule on the Gauss-Markov tilt is in the accelerometer blocks' covariance,
+  :func:`rins_cal.fit.estimate.wobble_within_blocks`), the gyros see its rate: the block sum
+  gets ``mean(mat_sb) (delta_(k+1) - delta_k)``.
 """
 from __future__ import annotations
 
