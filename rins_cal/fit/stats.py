@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import InputError
-from ..rotation import axis_rotation
 
 __all__ = ["Segments", "BlockStats", "reduce_dataset", "segments_from_meta", "NOISE_FLOOR"]
 
@@ -339,9 +338,11 @@ def _path_accel_variance(st, sources, nodes, tolerance: float) -> np.ndarray:
         a_s = segs.mat_bs0[i].T @ a_b
         h = np.diff(t)
         mid = 0.5 * (y[1:] + y[:-1])
-        # d of each interval, in the IMU frame at the interval's middle angle
-        ab_f = np.cross(a_b, f_b)
-        d = np.stack([(axis_rotation(a_b, float(m)) @ segs.mat_bs0[i]).T @ ab_f for m in mid])
+        # d of each interval, in the IMU frame at the interval's middle angle:
+        # (R(a, m) M0)^T (a x f) = M0^T (w cos m - (a x w) sin m), w = a x f perpendicular to a
+        w = np.cross(a_b, f_b)
+        aw = np.cross(a_b, w)
+        d = (np.cos(mid)[:, None] * w - np.sin(mid)[:, None] * aw) @ segs.mat_bs0[i]
         blk = np.clip(np.searchsorted(edges, 0.5 * (t[1:] + t[:-1]), side="right") - 1, 0, B - 1)
         # within the samples: node j's slope error, through the interval after it and the one before
         w = d * (h ** 2 / 12.0)[:, None]                       # (k, 3) per unit slope error
