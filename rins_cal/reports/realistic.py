@@ -7,7 +7,8 @@ calibration table with the turn-on repeatability.
 Everything in the document is computed by this command: the scenario's values and their
 sources are read from the preset file, the budget is :func:`rins_cal.budget.run_budget`
 (Monte Carlo and exact covariance), the calibration is a simulated ``dwell-zyy-coil``
-dataset of the calibration turn-on (1 Hz) fitted with :func:`rins_cal.fit.fit`, and the
+dataset of the calibration turn-on (1 Hz, every error of the preset on) fitted with
+:func:`rins_cal.fit.fit`'s defaults, and the
 before/after rows are :func:`rins_cal.fit.after.before_after` (exact covariance).
 """
 from __future__ import annotations
@@ -115,18 +116,15 @@ def compute(*, runs: int = 50, runner=None, progress=None) -> dict:
     budget = run_budget(sc, runs=runs, runner=runner, progress=progress)
     t_budget = time.perf_counter() - tb
     sc_cal, proc = sc.with_(rate_hz=1.0), load_procedure(PROCEDURE)
-    # with every process of the preset on, today's fit refuses (its observability check on the
-    # noise it measures); the calibration below uses data with white noise only, and says so
-    try:
-        fit(simulate_procedure(sc_cal, proc, run=0))
-        full_fit = "fits"
-    except InputError as exc:
-        full_fit = str(exc).splitlines()[0]
-    e = sc.errors.draw(sc.seed, 0)
-    for f in ("gyro_bi_sigma", "gyro_rrw", "accel_bi_sigma", "accel_rrw", "gyro_quantum", "accel_quantum"):
-        setattr(e, f, 0.0)
-    data = simulate_procedure(sc_cal, proc, e, run=0)
+    # the calibration turn-on's data with every error of the preset on (constant errors, bias
+    # instability, rate random walk, quantisation, white noise), fitted with the defaults
+    # (the bias model chosen by the likelihood, the consistency report)
+    data = simulate_procedure(sc_cal, proc, run=0)
     res = fit(data)
+    cons = res.consistency
+    full_fit = {"selection": [x for x in res.selection if x.startswith("bias model")],
+                "groups": {k: (g["chi2"], g["expected"], g["ok"]) for k, g in cons["groups"].items()},
+                "warnings": list(cons["warnings"]), "rejected": len(cons["rejected"])}
     cal = calibration_from_doc(calibration_from_fit(res, dataset_meta=data.meta))
     resid = cal.residual_covariance(prior_covariance(sc.errors))
     after = run_budget(sc, runs=runs, runner=runner, after_cov=resid,
@@ -295,10 +293,18 @@ def render(rep: dict) -> str:
       f"leaves of the gyro bias ({_f(rows['gyro_bias']['after'])} NM) and scale factor "
       f"({_f(rows['gyro_scale_factor']['after'])} NM): a budget without it would promise the mission a "
       "calibration it cannot keep. The noise processes (random walks, bias instability, quantisation) and the "
-      "initial attitude are not calibration terms and stay. The simulated calibration data carry the "
-      "calibration turn-on's constant errors and white noise only: with the preset's bias instability, rate "
-      "random walk and quantisation on as well (the simulator has them), today's fit answers: "
-      f"\"{rep['full_fit']}\" Making the estimator survive the realistic world is issue 9 (the `fit` branch).")
+      "initial attitude are not calibration terms and stay.")
+    a("")
+    ff = rep["full_fit"]
+    groups = ", ".join(f"{k} {c:.0f} / {x:.0f} ({'ok' if ok else 'out of range' if ok is False else 'not judged'})"
+                       for k, (c, x, ok) in ff["groups"].items())
+    sel = "; ".join(ff["selection"]) or "no bias-model selection reported"
+    warn = ("no warning" if not ff["warnings"] else
+            f"{len(ff['warnings'])} warning(s): " + "; ".join(w.split(':')[0] for w in ff["warnings"]))
+    a(f"The calibration data carry every error of the preset at the calibration turn-on (constant errors, "
+      f"bias instability, rate random walk, quantisation, white noise; {PROCEDURE} at 1 Hz), fitted with "
+      f"`rins-cal fit`'s defaults: {sel}. Its consistency report (chi2 against its expectation): {groups}; "
+      f"{ff['rejected']} block(s) down-weighted; {warn}.")
     a("")
     a(f"Generated in {rep['elapsed']:.0f} s.")
     return "\n".join(out) + "\n"
