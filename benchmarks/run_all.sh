@@ -4,9 +4,9 @@
 # Each script measures its reference in the same run and removes its temporary files; this
 # script also runs them with TMPDIR set to one folder of its own, reports anything left
 # there, and removes it. RUN_ALL_SKIP="bench_design bench_scaling" leaves benchmarks out (the
-# report says so). About 27 minutes on a quiet 2-core machine (measured at 58f55ef), 18 of them the
-# design benchmark's finite-difference reference (RUN_ALL_SKIP=bench_design: about 9); each script's time is
-# printed after its report.
+# report says so). About 6.5 minutes on the session-11 2-core machine (measured at 7e7d54b), 3 of them the
+# design benchmark (27 minutes at 58f55ef on the older, shared machine); each script's time is printed
+# after its report.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # as an installed package runs: bytecode cached (a sandbox that sets this recompiles every module
