@@ -53,6 +53,22 @@ from .imudata import ImuData
 #: header with ``ast.literal_eval``, so a corrupt header is a SyntaxError or a tokenize.TokenError)
 _DAMAGED = (zipfile.BadZipFile, EOFError, OSError, ValueError, SyntaxError, tokenize.TokenError)
 
+
+def _compressions() -> frozenset:
+    """The zip compression methods this Python reads (stored and deflated always; bzip2 and
+    LZMA where their modules are built in)."""
+    out = {zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED}
+    for name, mod in (("ZIP_BZIP2", "bz2"), ("ZIP_LZMA", "lzma")):
+        try:
+            __import__(mod)
+            out.add(getattr(zipfile, name))
+        except ImportError:  # pragma: no cover - a Python built without them
+            pass
+    return frozenset(out)
+
+
+_COMPRESSIONS = _compressions()
+
 __all__ = ["FORMAT", "VERSION", "write_dataset", "read_dataset", "iter_chunks", "check_ahead", "content_id", "DatasetError",
            "load_schema", "validate_meta", "render_schema_markdown"]
 
@@ -379,6 +395,13 @@ def _scan(path: Path, fh) -> dict[str, _Member]:
     for info in infos:
         if not info.filename.endswith(".npy"):
             continue
+        if info.flag_bits & 0x1:
+            raise DatasetError(f"member {info.filename} is encrypted", source=path, key=info.filename[:-4],
+                               fix="write the archive without a password (numpy.savez or savez_compressed)")
+        if info.compress_type not in _COMPRESSIONS:
+            raise DatasetError(f"member {info.filename} uses zip compression method {info.compress_type}, which "
+                               "this Python cannot read", source=path, key=info.filename[:-4],
+                               fix="write it stored or deflated (numpy.savez or savez_compressed)")
         m = _Member(info.filename[:-4], info)
         members[m.name] = m
         if not m.stored:

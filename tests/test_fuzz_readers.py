@@ -464,3 +464,37 @@ def test_a_damaged_design_cache_file_is_computed_again(tmp_path, monkeypatch):
         again = D.mission_moments(hours=1.0)
         assert np.array_equal(again.M, first.M) and np.array_equal(again.M_ell, first.M_ell)
         assert D._cached_moments(f, "x", 1.0) is not None       # and the file was written again
+
+
+def _patch_header(src: Path, dst: Path, member: bytes, field: str, value: int) -> None:
+    """``src`` with ``member``'s general-purpose flags (``field="flags"``) or compression method
+    (``"method"``) set to ``value`` in its local and central headers (what an encrypting
+    writer, one with an exotic method, or a damaged byte leaves)."""
+    import struct
+    b = bytearray(src.read_bytes())
+    offsets = {"flags": (6, 8), "method": (8, 10)}[field]
+    for sig, off, off_name, name_len_at in ((b"PK\x03\x04", offsets[0], 30, 26), (b"PK\x01\x02", offsets[1], 46, 28)):
+        i = 0
+        while (i := b.find(sig, i)) >= 0:
+            n = struct.unpack_from("<H", b, i + name_len_at)[0]
+            if bytes(b[i + off_name:i + off_name + n]) == member:
+                struct.pack_into("<H", b, i + off, value)
+            i += 4
+    dst.write_bytes(bytes(b))
+
+
+def test_an_encrypted_or_exotically_compressed_member_is_named(tmp_path, capsys):
+    # zipfile raises RuntimeError (encrypted) and NotImplementedError (an unknown method)
+    from rins_cal.cli import main
+    from rins_cal.dataset import DatasetError, read_dataset
+    src = _dataset_seed()[0]
+    enc = tmp_path / "encrypted.npz"
+    _patch_header(src, enc, b"q_ns.npy", "flags", 0x1)
+    odd = tmp_path / "method.npz"
+    _patch_header(src, odd, b"dtheta.npy", "method", 99)
+    for p, words in ((enc, "q_ns.npy is encrypted"), (odd, "compression method 99")):
+        with pytest.raises(DatasetError, match=words):
+            read_dataset(p)
+        assert main(["navigate", str(p), "-o", str(tmp_path / "e.csv"), "--force"]) == 2
+        err = capsys.readouterr().err
+        assert p.name in err and "Traceback" not in err
