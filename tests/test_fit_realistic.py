@@ -173,12 +173,11 @@ def test_wobble_within_a_block_matches_a_monte_carlo_of_the_gauss_markov_tilt():
         x[:, k + 1] = phi * x[:, k] + sigma * math.sqrt(1 - phi * phi) * rng.normal(size=n)
     integral = h * (x[:, :-1] + x[:, 1:]).sum(axis=1) / 2      # fine steps: the true integral to 1e-4
     err = integral - T * (x[:, 0] + x[:, -1]) / 2
-    segs = SimpleNamespace(mat_bs0=np.eye(3)[None])
-    st = SimpleNamespace(t_lo=np.array([0.0]), t_hi=np.array([T]), meta={"site": {"lat": 0.0}}, segments=segs,
-                         seg=np.array([0]))
-    v = wobble_within_blocks(st, sigma, tau)[0]
     from rins_cal import earth
     g = earth.gravity(0.0)
+    segs = SimpleNamespace(mat_bs0=np.eye(3)[None])
+    st = SimpleNamespace(t_lo=np.array([0.0]), t_hi=np.array([T]), segments=segs, seg=np.array([0]))
+    v = wobble_within_blocks(st, sigma, tau, g, np.eye(3))[0]
     assert v[2] == 0.0 and v[0] == pytest.approx(v[1])         # a level IMU: the vertical axis sees no tilt
     # the sample variance of 4000 draws scatters by sqrt(2 / 4000) = 2.2 %
     assert v[0] / g ** 2 == pytest.approx(np.var(err), rel=0.08)

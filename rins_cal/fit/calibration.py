@@ -287,7 +287,6 @@ def calibration_from_doc(doc: dict, source=None) -> Calibration:
                          source=source, fix="refit the dataset") from None
 
 
-
 def _check_basis(E: np.ndarray, N: np.ndarray, source) -> None:
     """The estimated and nuisance directions of a calibration file must be independent
     (``rins-cal fit`` writes them orthonormal): the residual covariance completes them to

@@ -193,7 +193,7 @@ def default_prior_table(meta: dict) -> tuple[ErrorTable, str]:
 
 # ----------------------------------------------------------------------------- problem
 
-def wobble_within_blocks(st, sigma: float, tau: float) -> np.ndarray:
+def wobble_within_blocks(st, sigma: float, tau: float, g: float, mat_nb: np.ndarray) -> np.ndarray:
     """The variance (B, 3) of the accelerometer block sums that the wobble states leave: they
     sit at the block edges and the block model sees the tilt through the mean of the two
     (the trapezoid rule), while the sum integrates the Gauss-Markov tilt between them. For a
@@ -204,16 +204,13 @@ def wobble_within_blocks(st, sigma: float, tau: float) -> np.ndarray:
     through gravity each of the two horizontal tilts moves the specific force by ``g`` times
     it, projected on the IMU axes in the block's attitude. 1 arcsec and 10 min over a 300 s
     stop block: 4e-3 m/s, more than the noise of a 20 ug/sqrt(Hz) accelerometer over the
-    block (3.4e-3 m/s); without it the accelerometer-stop chi2 sat 30 % above its range."""
-    from .. import earth
+    block (3.4e-3 m/s); without it the accelerometer-stop chi2 sat 30 % above its range.
+    ``g``: gravity at the site (m/s^2), ``mat_nb`` the nominal base attitude."""
     T = np.asarray(st.t_hi - st.t_lo, dtype=float)
     u = T / tau
     eu = np.exp(-u)
     var_r = sigma ** 2 * (2 * tau ** 2 * (u - 1 + eu) - 2 * T * tau * (1 - eu) + T ** 2 * (1 + eu) / 2)
     var_r = np.maximum(var_r, 0.0)
-    site = st.meta.get("site") or {}
-    g = earth.gravity(float(site.get("lat", 0.0)), float(site.get("alt", 0.0)))
-    mat_nb = np.array(st.meta.get("base_nominal", np.eye(3)), dtype=float)
     mat_sn = np.einsum("bji,kj->bik", st.segments.mat_bs0[st.seg], mat_nb)   # (B, 3, 3): mat_sb @ mat_bn
     horiz = mat_sn[:, :, 0] ** 2 + mat_sn[:, :, 1] ** 2                      # (B, 3) share of E and N
     return g ** 2 * var_r[:, None] * horiz
@@ -249,7 +246,8 @@ class _Problem:
         if getattr(st, "path_extra_accel", None) is not None:
             var_a = var_a + st.path_extra_accel      # the turn path's angle error, seen through gravity
         if self.states.wobble:
-            var_a = var_a + wobble_within_blocks(st, *self.states.wobble)
+            var_a = var_a + wobble_within_blocks(st, *self.states.wobble, float(np.linalg.norm(model.site.g_n)),
+                                                 self.nominal)
         self.wa = 1.0 / np.sqrt(var_a)
         self.groups = [np.flatnonzero(st.seg == s) for s in np.unique(st.seg)]
         self._gcache = self._gjac = self._acache = self._ajac = None

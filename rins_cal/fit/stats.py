@@ -258,26 +258,32 @@ def reduce_dataset(data, *, block_time: float = 300.0, turn_blocks: int = 3, sou
     st = BlockStats(segs, dt, starts, counts, owner, sg, sa, sig_g, sig_a, dof, n, data.meta, pure,
                     rq_g, rq_a, {"gyro": fit_g, "accel": fit_a}, times, gaps, path, parent, angles, timing)
     st.path_source = sources
-    st.path_edges, st.path_extra = _path_edges(st, sources, data, ranges)
-    st.path_extra_accel = _path_accel_variance(st, sources, nodes, _path_tolerance(fit_g["quantum"]))
+    var_e = _encoder_stop_variance(data, ranges)
+    st.path_edges, st.path_extra = _path_edges(st, sources, var_e)
+    st.path_extra_accel = _path_accel_variance(st, sources, nodes, _path_tolerance(fit_g["quantum"]), var_e)
     return st
 
 
-def _path_edges(st, sources, data, ranges):
+def _encoder_stop_variance(data, ranges) -> np.ndarray | None:
+    """The encoder's scatter (2,) in the stops (``ranges``: their sample ranges), or None
+    without an encoder channel."""
+    enc = getattr(data, "encoder", None)
+    if enc is None or not ranges:
+        return None
+    e = np.unwrap(np.asarray(enc, dtype=float), axis=0)
+    return np.mean([np.var(e[a:b], axis=0) for a, b in ranges], axis=0)
+
+
+def _path_edges(st, sources, var_e):
     """Per block: how many of its edges lie inside a turn whose path came from the gyros (the
     degrees of freedom the path takes from the gyro turn blocks), and the variance (B, 3) the
-    encoder's noise adds to the gyro turn blocks along the turn axis."""
+    encoder's noise (``var_e``, :func:`_encoder_stop_variance`) adds to the gyro turn blocks
+    along the turn axis."""
     B = len(st.start)
     n_edge = np.zeros(B, dtype=np.int64)
     extra = np.zeros((B, 3))
     segs = st.segments
     lo, hi = st.t_lo, st.t_hi
-    enc = getattr(data, "encoder", None)
-    var_e = None
-    if enc is not None and ranges:
-        e = np.unwrap(np.asarray(enc, dtype=float), axis=0)
-        var_e = np.mean([np.var(e[a:b], axis=0) for a, b in ranges], axis=0)       # (2,) in the stops
-    st.encoder_var = var_e
     for i in np.flatnonzero(segs.kind == 1):
         if not sources or sources[i] not in ("gyro", "encoder"):
             continue
@@ -295,7 +301,7 @@ def _path_edges(st, sources, data, ranges):
     return n_edge, extra
 
 
-def _path_accel_variance(st, sources, nodes, tolerance: float) -> np.ndarray:
+def _path_accel_variance(st, sources, nodes, tolerance: float, var_e) -> np.ndarray:
     """The variance (B, 3) that the error of the measured turn paths (:mod:`rins_cal.fit.path`)
     adds to the accelerometer block sums.
 
@@ -324,14 +330,12 @@ def _path_accel_variance(st, sources, nodes, tolerance: float) -> np.ndarray:
     B = len(st.start)
     out = np.zeros((B, 3))
     segs = st.segments
-    site = st.meta.get("site") or {}
-    mat_nb = np.array(st.meta.get("base_nominal", np.eye(3)), dtype=float)
-    f_b = mat_nb.T @ np.array([0.0, 0.0, earth.gravity(float(site.get("lat", 0.0)), float(site.get("alt", 0.0)))])
+    lat, alt, mat_nb = _site_base(st.meta)
+    f_b = mat_nb.T @ -earth.gravity_n(lat, alt)               # the specific force at rest, base frame
     var_rate = st.sigma_gyro ** 2 / st.dt                     # (3,) white rate noise, rad^2/s
-    var_e = getattr(st, "encoder_var", None)
     edges = np.append(st.t_lo, st.t_hi[-1]) if B else np.zeros(1)
     for i in np.flatnonzero(segs.kind == 1):
-        if not sources or sources[i] not in ("gyro", "encoder") or nodes[i] is None:
+        if not nodes or nodes[i] is None:                     # no measured path (fit.path: nodes with one)
             continue
         t, y, v = nodes[i]
         a_b = segs.axis_b[i]
@@ -345,11 +349,11 @@ def _path_accel_variance(st, sources, nodes, tolerance: float) -> np.ndarray:
         d = (np.cos(mid)[:, None] * w - np.sin(mid)[:, None] * aw) @ segs.mat_bs0[i]
         blk = np.clip(np.searchsorted(edges, 0.5 * (t[1:] + t[:-1]), side="right") - 1, 0, B - 1)
         # within the samples: node j's slope error, through the interval after it and the one before
-        w = d * (h ** 2 / 12.0)[:, None]                       # (k, 3) per unit slope error
+        per_slope = d * (h ** 2 / 12.0)[:, None]               # (k, 3) per unit slope error
         after = np.zeros((len(t), 3))
         before = np.zeros((len(t), 3))
-        after[:-1] = w
-        before[1:] = -w
+        after[:-1] = per_slope
+        before[1:] = -per_slope
         b_after = np.append(blk, -1)
         b_before = np.insert(blk, 0, -1)
         same = b_after == b_before
@@ -387,15 +391,21 @@ def _path_tolerance(quantum) -> float:
     return PATH_TOLERANCE + float(np.max(quantum))
 
 
+def _site_base(meta: dict) -> tuple[float, float, np.ndarray]:
+    """Latitude (rad), height (m) and the nominal ``mat_nb`` of the dataset's meta."""
+    site = meta.get("site") or {}
+    return (float(site.get("lat", 0.0)), float(site.get("alt", 0.0)),
+            np.array(meta.get("base_nominal", np.eye(3)), dtype=float))
+
+
 def _turn_paths(data, segs, t_end, k_nom, quantum, t_start=None):
     """The turns along their measured paths (:mod:`rins_cal.fit.path`)."""
     from .. import earth
     from .path import turn_paths
     if not np.any(segs.kind == 1):
         return None, None, np.zeros(len(segs)), [], []
-    site = data.meta.get("site") or {}
-    w_n = earth.earth_rate_n(float(site.get("lat", 0.0)))
-    mat_nb = np.array(data.meta.get("base_nominal", np.eye(3)), dtype=float)
+    lat, _, mat_nb = _site_base(data.meta)
+    w_n = earth.earth_rate_n(lat)
     return turn_paths(segs, t_end, data.dt, data.dtheta, mat_nb.T @ w_n, encoder=getattr(data, "encoder", None),
                       k_nominal=k_nom, tolerance=_path_tolerance(quantum), t_start=t_start)
 
